@@ -42,6 +42,12 @@ FEATURE_BIAS = 1e-6
 # Edge pairs more parallel than this (|sin| of their angle) are left to the face axes.
 PARALLEL_SIN = 1e-6
 MAX_POINTS = 4
+# A clipped contact polygon thinner than this fraction of the smaller shape radius (all its
+# points on one line, or one point) is not a face contact: the two shapes only meet along the
+# boundary of the reference face, at parallel edges whose normal is ambiguous. At a flush seam
+# those are the hidden end face of the next tile (normal along the floor, where the floor is
+# flat) or two cells of a tessellation that share only an edge; the contact is dropped.
+THIN_POLYGON = 1e-6
 
 
 def scratch(model):
@@ -198,9 +204,35 @@ def _side_plane(g, f_ref, k, shift_ref):
 
 
 @jit
-def _face_contact(g, s_ref, f_ref, shift_ref, s_inc, shift_inc, alert, poly, poly_gap,
+def _polygon_is_thin(points, n_points, thin):
+    """True when the (n_points, 3) polygon lies within ``thin`` m of one line (or point)."""
+    far, k_far = 0.0, 0
+    for i in range(1, n_points):
+        d = ((points[i, 0] - points[0, 0]) ** 2 + (points[i, 1] - points[0, 1]) ** 2
+             + (points[i, 2] - points[0, 2]) ** 2)
+        if d > far:
+            far, k_far = d, i
+    if far <= thin * thin:
+        return True
+    length = math.sqrt(far)
+    e0 = (points[k_far, 0] - points[0, 0]) / length
+    e1 = (points[k_far, 1] - points[0, 1]) / length
+    e2 = (points[k_far, 2] - points[0, 2]) / length
+    for i in range(1, n_points):
+        r0 = points[i, 0] - points[0, 0]
+        r1 = points[i, 1] - points[0, 1]
+        r2 = points[i, 2] - points[0, 2]
+        c0, c1, c2 = r1 * e2 - r2 * e1, r2 * e0 - r0 * e2, r0 * e1 - r1 * e0
+        if c0 * c0 + c1 * c1 + c2 * c2 > thin * thin:
+            return False
+    return True
+
+
+@jit
+def _face_contact(g, s_ref, f_ref, shift_ref, s_inc, shift_inc, alert, thin, poly, poly_gap,
                   out_point, out_gap):
-    """Contact points of reference face f_ref (of s_ref) against shape s_inc. Returns count."""
+    """Contact points of reference face f_ref (of s_ref) against shape s_inc. Returns count
+    (0 also when the clipped polygon is thinner than ``thin`` m: see ``THIN_POLYGON``)."""
     fn, vx = g.face_normal, g.vertex
     n0, n1, n2 = fn[f_ref, 0], fn[f_ref, 1], fn[f_ref, 2]
     d_ref = g.face_offset[f_ref] + n0 * shift_ref[0] + n1 * shift_ref[1] + n2 * shift_ref[2]
@@ -226,6 +258,8 @@ def _face_contact(g, s_ref, f_ref, shift_ref, s_inc, shift_inc, alert, poly, pol
         src, dst = dst, src
         if n_poly == 0:
             break
+    if n_poly > 0 and _polygon_is_thin(src, n_poly, thin):
+        return 0
     count = 0
     for i in range(n_poly):
         gap = n0 * src[i, 0] + n1 * src[i, 1] + n2 * src[i, 2] - d_ref
@@ -354,14 +388,15 @@ def collide_shapes(g, sa, sb, shift, alert, scratch_buffers, out_normal, out_poi
     sep_b, face_b = _plane_distances(g, sb, sa, shift, zero, dist_a)
     if sep_b > alert:
         return 0
-    bias = FEATURE_BIAS * min(g.shape_radius[sa], g.shape_radius[sb])
+    size = min(g.shape_radius[sa], g.shape_radius[sb])
+    bias, thin = FEATURE_BIAS * size, THIN_POLYGON * size
     best_face = max(sep_a, sep_b)
     if sep_b > sep_a + bias:
-        count = _face_contact(g, sb, face_b, shift, sa, zero, alert, poly, poly_gap,
+        count = _face_contact(g, sb, face_b, shift, sa, zero, alert, thin, poly, poly_gap,
                               out_point, out_gap)
         sign, face = -1.0, face_b
     else:
-        count = _face_contact(g, sa, face_a, zero, sb, shift, alert, poly, poly_gap,
+        count = _face_contact(g, sa, face_a, zero, sb, shift, alert, thin, poly, poly_gap,
                               out_point, out_gap)
         sign, face = 1.0, face_a
     for c in range(3):

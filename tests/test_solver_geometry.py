@@ -150,16 +150,22 @@ def test_edge_edge_crossing_gives_one_point(tmp_path):
     assert same_points(points, [[0.05 + 0.1 * np.tan(0.3), 0, h + 0.001]])
 
 
-def test_near_parallel_edges_fall_back_to_edge_on_face(tmp_path):
-    # two 45-degree ridges, the upper one turned by 1e-9 rad: edge axes are degenerate, the face
-    # axes of the tilted faces separate at 0, the contact is a short segment near the centre
+def test_near_parallel_edges_touching_give_no_contact_until_they_overlap(tmp_path):
+    # two 45-degree ridges, the upper one turned by 1e-9 rad: edge axes are degenerate and every
+    # face axis separates at 0 with a clipped polygon that is a line (the ridges meet only along
+    # the boundary of each face): no face contact (narrowphase.THIN_POLYGON). Pushed 1e-3 down,
+    # the tilted faces overlap by 1e-3 cos(45 deg) over a polygon of width ~1e-3: one face
+    # contact on a tilted face, its gaps between that overlap and zero, points finite.
     ra = synthetic.rotation([1, 0, 0], np.pi / 4)
     rb = synthetic.rotation([0, 0, 1], 1e-9) @ ra
     h = np.sqrt(0.5)
-    normal, points, gaps = collide(tmp_path, synthetic.box_vertices([0, 0, 0], HALF, ra),
-                                   synthetic.box_vertices([0, 0, 2 * h], HALF, rb))
-    assert 1 <= len(points) <= 4 and np.all(np.abs(gaps) < 1e-6)
-    assert np.all(np.isfinite(points)) and abs(np.linalg.norm(normal) - 1) < 1e-12
+    lower = synthetic.box_vertices([0, 0, 0], HALF, ra)
+    normal, points, gaps = collide(tmp_path, lower, synthetic.box_vertices([0, 0, 2 * h], HALF, rb))
+    assert len(points) == 0
+    normal, points, gaps = collide(tmp_path, lower, synthetic.box_vertices([0, 0, 2 * h - 1e-3], HALF, rb))
+    assert 1 <= len(points) <= 4 and np.all(np.isfinite(points))
+    assert abs(normal[0]) < 1e-6 and abs(abs(normal[1]) - 1 / SQ2) < 1e-6 and abs(normal[2] - 1 / SQ2) < 1e-6
+    assert np.all(gaps >= -1e-3 / SQ2 - 1e-9) and np.all(gaps <= 1e-9) and gaps.min() < -1e-3 / SQ2 + 1e-6
 
 
 def test_slightly_tilted_face_keeps_four_points_with_their_gaps(tmp_path):
@@ -340,3 +346,12 @@ def test_parallel_narrow_phase_equals_the_serial_loop(tmp_path):
     assert narrowphase.gather_contacts(*per_pair, *parallel) == count > 20
     for a, b in zip(serial, parallel):
         assert np.array_equal(a[:count], b[:count])
+
+
+@pytest.mark.parametrize("offset", [(1.0, 1.0, 0.0), (1.0, 1.0, 1.0), (1.0, 0.0, 1.0)])
+def test_cubes_of_a_grid_sharing_only_an_edge_or_a_vertex_are_not_in_contact(tmp_path, offset):
+    # diagonal neighbours of a cubic lattice (a tessellation of cubes): they meet along an edge
+    # or at a corner only, both sides of which belong to their common neighbours
+    normal, points, gaps = collide(tmp_path, synthetic.box_vertices([0, 0, 0], HALF),
+                                   synthetic.box_vertices(offset, HALF))
+    assert len(points) == 0
