@@ -60,9 +60,14 @@ def run_case(name):
     peak_generate = max(resource.getrusage(who).ru_maxrss for who in (resource.RUSAGE_SELF,
                                                                        resource.RUSAGE_CHILDREN)) / 1024
     scipy_seconds = scipy_cpu = 0.0
+    point_sets = []
     for block in stats["blocks"]:
+        # a block tessellated in slabs: its whole seed set, each point once
+        sets = block["point_sets"]
+        point_sets.append(sets[0] if len(sets) == 1 else np.unique(np.concatenate(sets), axis=0))
+    for points in point_sets:
         t, c = time.perf_counter(), time.process_time()
-        Voronoi(np.asarray(block["points"]))
+        Voronoi(points)
         scipy_seconds += time.perf_counter() - t
         scipy_cpu += time.process_time() - c
     print(json.dumps({
@@ -70,7 +75,7 @@ def run_case(name):
         "tessellation_seconds": sum(b["tessellation_seconds"] for b in stats["blocks"]),
         "cut_seconds": sum(b["cut_seconds"] for b in stats["blocks"]),
         "cleaning_seconds": stats["cleaning_seconds"],
-        "points": int(sum(len(b["points"]) for b in stats["blocks"])),
+        "points": int(sum(len(p) for p in point_sets)),
         "scipy_voronoi_seconds": scipy_seconds, "peak_mib": peak_generate,
         "cpu_seconds": cpu, "scipy_voronoi_cpu_seconds": scipy_cpu,
     }))

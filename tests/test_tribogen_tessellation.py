@@ -296,3 +296,24 @@ def test_blocks_in_two_processes_give_the_same_sample(monkeypatch):
     parallel = generate(copy.deepcopy(cfg))
     for key in ("vertices", "vertex_offset", "group", "volume", "centroid"):
         np.testing.assert_array_equal(serial[key], parallel[key])
+
+
+def test_a_block_tessellated_in_two_slabs_gives_the_same_cells(monkeypatch):
+    """Large blocks are tessellated in two x slabs (each with its own ghosts): the cells are
+    those of the whole block, to rounding, and cleaning treats them alike."""
+    import tribogen.sample as sample_module
+
+    cfg = resolve_config(variant())
+    whole = generate(cfg)
+    monkeypatch.setattr(sample_module, "SLAB_SEEDS", 0)
+    split = generate(copy.deepcopy(cfg))
+    assert split["attrs"] == whole["attrs"]
+
+    def by_centroid(data):
+        order = np.lexsort(np.round(data["centroid"] / (1e-6 * D)).T[::-1])
+        return data["centroid"][order], data["volume"][order], data["group"][order]
+
+    (ca, va, ga), (cb, vb, gb) = by_centroid(whole), by_centroid(split)
+    np.testing.assert_allclose(cb, ca, rtol=0, atol=1e-9 * D)
+    np.testing.assert_allclose(vb, va, rtol=1e-9)
+    np.testing.assert_array_equal(gb, ga)

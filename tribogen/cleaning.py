@@ -16,12 +16,13 @@
 """
 from __future__ import annotations
 
+import numba
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from .cutting import Cells, hull_cells
-from .tessellation import grid_key
+from .tessellation import grid_key, sorted_unique, unique_rows
 
 MAX_PASSES = 8
 # a sharp corner is collapsed only along an edge shorter than this fraction of the cell's mean edge:
@@ -102,7 +103,7 @@ def row_ids(key):
 def cell_canonical_vertices(cells, periods, tolerance):
     """:func:`canonical_vertices` of the vertices the cells use; every other vertex (Voronoi
     vertices of dropped or ghost cells) gets an id of its own."""
-    used = np.unique(cells.cell_vertex)
+    used = sorted_unique(cells.cell_vertex)
     canon = np.empty(len(cells.vertices), dtype=np.int64)
     ids = canonical_vertices(cells.vertices[used], periods, tolerance)
     n_used = int(ids.max()) + 1 if len(ids) else 0
@@ -123,42 +124,77 @@ def cell_edges(cells, subset=None):
     """Unique edges of each cell (of the cells with ``subset`` true): (cell (k,), a (k,), b (k,))
     with vertex ids a < b."""
     owner = cells.face_cell[cells.edge_face]
-    e = np.sort(cells.edge, axis=1)
+    e = cells.edge
     if subset is not None:
         m = subset[owner]
         owner, e = owner[m], e[m]
     nv = np.int64(len(cells.vertices))
-    key = np.unique((owner.astype(np.int64) * nv + e[:, 0]) * nv + e[:, 1])
+    key = (owner.astype(np.int64) * nv + e.min(axis=1)) * nv + e.max(axis=1)
+    key = sorted_unique(key)
     return key // (nv * nv), (key // nv) % nv, key % nv
+
+
+@numba.njit(cache=True, nogil=True)
+def _face_corners(edge, edge_face, order, points):
+    """Corners of the faces whose boundary edges are ``edge[order]`` (sorted by face): for each
+    vertex met by exactly two edges of its face, (v, o1, o2, face, angle in degrees)."""
+    n = len(order)
+    out = np.empty((n, 4), dtype=np.int64)
+    angle = np.empty(n)
+    k = 0
+    start = 0
+    while start < n:
+        face = edge_face[order[start]]
+        stop = start
+        while stop < n and edge_face[order[stop]] == face:
+            stop += 1
+        for i in range(start, stop):
+            ei = order[i]
+            for side in range(2):
+                v = edge[ei, side]
+                count = 0
+                other = -1
+                for j in range(start, stop):
+                    ej = order[j]
+                    if edge[ej, 0] == v or edge[ej, 1] == v:
+                        count += 1
+                        if j != i:
+                            other = ej
+                # a corner has exactly two edges (runs of three or more: degenerate faces); once
+                if count != 2 or other < ei:
+                    continue
+                o1 = edge[ei, 1 - side]
+                o2 = edge[other, 1] if edge[other, 0] == v else edge[other, 0]
+                dot = 0.0
+                n1 = 0.0
+                n2 = 0.0
+                for c in range(3):
+                    u1 = points[o1, c] - points[v, c]
+                    u2 = points[o2, c] - points[v, c]
+                    dot += u1 * u2
+                    n1 += u1 * u1
+                    n2 += u2 * u2
+                cosine = dot / np.sqrt(n1 * n2) if n1 * n2 > 0 else 1.0
+                cosine = min(1.0, max(-1.0, cosine))
+                out[k, 0] = v
+                out[k, 1] = o1
+                out[k, 2] = o2
+                out[k, 3] = face
+                angle[k] = np.degrees(np.arccos(cosine))
+                k += 1
+        start = stop
+    return out[:k], angle[:k]
 
 
 def corner_angles(cells, subset=None):
     """Angle of every face corner (of the cells with ``subset`` true): (v (k,), o1 (k,), o2 (k,),
-    angle (k,) degrees), the corner at vertex v between its face edges to o1 and o2."""
-    e = cells.edge
+    angle (k,) degrees, face (k,)), the corner at vertex v between its face edges to o1 and o2."""
     f = cells.edge_face
-    if subset is not None:
-        m = subset[cells.face_cell[f]]
-        e, f = e[m], f[m]
-    rec = np.concatenate([np.column_stack([f, e[:, 0], e[:, 1]]), np.column_stack([f, e[:, 1], e[:, 0]])])
-    nv = np.int64(len(cells.vertices))
-    rec = rec[np.argsort(rec[:, 0] * nv + rec[:, 1], kind="stable")]
-    same = (rec[1:, 0] == rec[:-1, 0]) & (rec[1:, 1] == rec[:-1, 1])
-    first = np.flatnonzero(same)
-    # a corner has exactly two edges: drop runs of three or more (degenerate faces)
-    run_ok = np.ones(len(first), dtype=bool)
-    if len(first) > 1:
-        run_ok[1:] &= first[1:] != first[:-1] + 1
-        run_ok[:-1] &= first[:-1] + 1 != first[1:]
-    first = first[run_ok]
-    v, o1, o2, face = rec[first, 1], rec[first, 2], rec[first + 1, 2], rec[first, 0]
-    p = cells.vertices
-    u1, u2 = p[o1] - p[v], p[o2] - p[v]
-    n1, n2 = np.linalg.norm(u1, axis=1), np.linalg.norm(u2, axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cosine = np.einsum("ij,ij->i", u1, u2) / (n1 * n2)
-    angle = np.degrees(np.arccos(np.clip(np.nan_to_num(cosine, nan=1.0), -1.0, 1.0)))
-    return v, o1, o2, angle, face
+    sel = np.arange(len(f)) if subset is None else np.flatnonzero(subset[cells.face_cell[f]])
+    if len(sel) > 1 and np.any(f[sel][1:] < f[sel][:-1]):
+        sel = sel[np.argsort(f[sel], kind="stable")]
+    rec, angle = _face_corners(cells.edge, f, sel, cells.vertices)
+    return rec[:, 0], rec[:, 1], rec[:, 2], angle, rec[:, 3]
 
 
 def violations(cells, spec, subset=None):
@@ -212,7 +248,7 @@ def collapse(cells, pairs, canon, periods, scale):
     # members of an affected cell: one vertex per merged component
     idx = np.flatnonzero(affected[owner])
     rows = np.column_stack([owner[idx], comp[canon[cells.cell_vertex[idx]]], cells.cell_vertex[idx]])
-    _, first = np.unique(rows[:, :2], axis=0, return_index=True)
+    _, first = unique_rows(rows[:, :2], return_index=True)
     rows = rows[np.sort(first)]
     rows = rows[np.lexsort((rows[:, 2], rows[:, 0]))]
     member_start = np.searchsorted(rows[:, 0], np.arange(cells.n_cell + 1))

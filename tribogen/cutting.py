@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .polyhedra import COPLANAR_NORMAL, COPLANAR_OFFSET, cells_volume_centroid, fan_tetrahedra
-from .tessellation import polygon_successor
+from .tessellation import polygon_successor, sorted_unique, unique_rows
 
 BISECTION_STEPS = 60
 
@@ -45,6 +45,30 @@ class Cells:
 
     def cell_points(self, i):
         return self.vertices[self.cell_vertex[self.cell_start[i]:self.cell_start[i + 1]]]
+
+
+def concat_cells(parts):
+    """One :class:`Cells` of several, in order, each keeping its own vertices (a vertex shared
+    by two parts is stored twice, at positions equal to rounding: cleaning identifies vertices
+    by position)."""
+    if len(parts) == 1:
+        return parts[0]
+    v_off = np.cumsum([0] + [len(p.vertices) for p in parts])
+    c_off = np.cumsum([0] + [p.n_cell for p in parts])
+    f_off = np.cumsum([0] + [len(p.face_cell) for p in parts])
+    e_off = np.cumsum([0] + [len(p.cell_vertex) for p in parts])
+    return Cells(
+        vertices=np.concatenate([p.vertices for p in parts]),
+        cell_start=np.concatenate([[0]] + [p.cell_start[1:] + e_off[k] for k, p in enumerate(parts)]).astype(np.int64),
+        cell_vertex=np.concatenate([p.cell_vertex + v_off[k] for k, p in enumerate(parts)]),
+        edge=np.concatenate([p.edge + v_off[k] for k, p in enumerate(parts)]),
+        edge_face=np.concatenate([p.edge_face + f_off[k] for k, p in enumerate(parts)]),
+        face_cell=np.concatenate([p.face_cell + c_off[k] for k, p in enumerate(parts)]),
+        volume=np.concatenate([p.volume for p in parts]),
+        centroid=np.concatenate([p.centroid for p in parts]),
+        group=np.concatenate([p.group for p in parts]),
+        cut=np.concatenate([p.cut for p in parts]),
+    )
 
 
 def gather_polygons(start, flat, selection):
@@ -130,14 +154,14 @@ def cut_cells(tess, seeds, top, scale):
     e_cell, e_a, e_b = e_cell[crossing], e_a[crossing], e_b[crossing]
     lo_v = np.where(below[e_a], e_a, e_b)
     hi_v = np.where(below[e_a], e_b, e_a)
-    pairs, edge_id = np.unique(np.column_stack([lo_v, hi_v]).reshape(-1, 2), axis=0, return_inverse=True)
+    pairs, edge_id = unique_rows(np.column_stack([lo_v, hi_v]).reshape(-1, 2), return_inverse=True)
     edge_id = edge_id.ravel()
     new_points = surface_crossings(V[pairs[:, 0]], V[pairs[:, 1]], top)
     vertices = np.concatenate([V, new_points])
     in_cut = rbelow & cut[rcell]
     members = np.concatenate([np.column_stack([rcell[in_cut], rv[in_cut]]),
                               np.column_stack([e_cell, len(V) + edge_id])]).reshape(-1, 2)
-    members = np.unique(members, axis=0)
+    members = unique_rows(members)
     mstart = np.searchsorted(members[:, 0], np.arange(n_cand + 1))
     hulls = hull_cells(vertices, members[:, 1], mstart, np.flatnonzero(cut), scale)
 
@@ -218,7 +242,7 @@ def hull_cells(vertices, member, member_start, cells, scale):
     tcell, tris, eqs = np.concatenate(tcell), np.concatenate(tris), np.concatenate(eqs)
     # the extreme points of each hull: the distinct (cell, vertex) of its triangles
     nv = np.int64(len(vertices))
-    key = np.unique(np.repeat(tcell, 3).astype(np.int64) * nv + tris.ravel())
+    key = sorted_unique(np.repeat(tcell, 3).astype(np.int64) * nv + tris.ravel())
     vcell, vids = key // nv, key % nv
     slot = np.searchsorted(ok, vcell)
     count = np.bincount(slot, minlength=len(ok))
@@ -235,12 +259,12 @@ def hull_cells(vertices, member, member_start, cells, scale):
 
     key = np.column_stack([tcell, np.round(eqs[:, :3] / COPLANAR_NORMAL),
                            np.round(eqs[:, 3] / (COPLANAR_OFFSET * scale))]).astype(np.int64)
-    _, first, face_of = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    _, first, face_of = unique_rows(key, return_index=True, return_inverse=True)
     face_of = face_of.ravel()
     e = np.concatenate([tris[:, [0, 1]], tris[:, [1, 2]], tris[:, [2, 0]]])
     e = np.sort(e, axis=1)
     ef = np.tile(face_of, 3)
-    rows, inverse, counts = np.unique(np.column_stack([ef, e]), axis=0, return_inverse=True, return_counts=True)
+    rows, counts = unique_rows(np.column_stack([ef, e]), return_counts=True)
     boundary = rows[counts == 1]
     return Hulls(cell=ok, vertex_cell=vcell, vertex=vids, volume=vol, centroid=centroid,
                  edge=boundary[:, 1:], edge_face=boundary[:, 0], face_cell=tcell[first])

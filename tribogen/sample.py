@@ -23,10 +23,10 @@ import numpy as np
 from . import __version__
 from .cleaning import clean_cells
 from .config import config_for_record, typical_distance
-from .cutting import Cells, cap_samples, cut_cells
+from .cutting import Cells, cap_samples, concat_cells, cut_cells
 from .formats import FormatError, dump_toml, write_sample
 from .surfaces import Surface, make_surface
-from .tessellation import BlockSpec, block_seeds, ghosts_suffice, voronoi_cells, with_ghosts
+from .tessellation import BlockSpec, block_seeds, ghosts_suffice, slab, voronoi_cells, with_ghosts
 
 GROUPS = {"substrate": 0, "degradable": 1, "upper": 2}
 # Voronoi vertices closer than this fraction of d are one vertex (degenerate lattices)
@@ -35,6 +35,8 @@ VERTEX_MERGE = 1e-9
 MAX_BAND = 20.0
 # blocks go to two worker processes from this many seeds on (below, forking costs more than it saves)
 PARALLEL_SEEDS = 20000
+# a block of this many own seeds or more is tessellated in two slabs (see slab_ranges)
+SLAB_SEEDS = 15000
 
 
 def _log(progress, message):
@@ -42,8 +44,9 @@ def _log(progress, message):
         print(f"tribogen: {message}", file=sys.stderr, flush=True)
 
 
-def tessellate_block(block, own, group, cap, d, alpha4, progress=False, label="block"):
-    """Tessellation and cut of one block's seeds in the isotropic frame.
+def tessellate_block(block, own, group, cap, d, alpha4, progress=False, label="block", x_range=None):
+    """Tessellation and cut of one block's seeds in the isotropic frame; with ``x_range``
+    ``(x0, x1)``, only of its seeds with x0 <= x < x1 (a :func:`tribogen.tessellation.slab`).
 
     Returns ``(cells, stats)``: the :class:`Cells` and a dict of the seed set and timings.
     """
@@ -51,13 +54,15 @@ def tessellate_block(block, own, group, cap, d, alpha4, progress=False, label="b
     band = min(alpha4, 3.0) * d
     while True:
         seeds = with_ghosts(block, own, group, cap, band)
+        if x_range is not None:
+            seeds = slab(seeds, x_range, band)
         tess = voronoi_cells(seeds.points, np.flatnonzero(seeds.own), VERTEX_MERGE * d)
-        if ghosts_suffice(block, tess, seeds, band):
+        if ghosts_suffice(block, tess, seeds, band, x_range):
             break
         if band > MAX_BAND * d:
             raise RuntimeError(f"{label}: ghost band of {band / d:.0f} d still leaves cells inexact")
         band *= 1.5
-    _log(progress, f"{label}: {len(own)} seeds, {len(seeds.points)} with ghosts (band {band / d:.1f} d)")
+    _log(progress, f"{label}: {int(seeds.own.sum())} seeds, {len(seeds.points)} with ghosts (band {band / d:.1f} d)")
     t1 = time.perf_counter()
     cells = cut_cells(tess, seeds, block.top, d)
     t2 = time.perf_counter()
@@ -66,15 +71,29 @@ def tessellate_block(block, own, group, cap, d, alpha4, progress=False, label="b
                        tessellation_seconds=t1 - t0, cut_seconds=t2 - t1)
 
 
-def block_job(job):
-    """One block from its seeds to cleaned cells in the sample's frame (the upper body at z0 = 0).
+def slab_ranges(block, n_own):
+    """The x ranges a block is tessellated in: ``SLAB_SEEDS`` own seeds or more make two slabs
+    (two processes then share the dominant stage), fewer one (None: the whole block). Depends
+    on the seeds only, so that the sample does not depend on how the work is spread."""
+    if n_own < SLAB_SEEDS:
+        return [None]
+    return [(0.0, 0.5 * block.lx), (0.5 * block.lx, block.lx)]
 
-    ``job`` = (block, own, group, cap, d_iso, alpha4, scale, flip, cleaning, periods, d, progress,
-    label); returns ``(cells, counts, stats)``. Runs in a worker process when blocks go in parallel.
-    """
-    block, own, group, cap, d_iso, alpha4, scale, flip, cleaning, periods, d, progress, label = job
-    cells, stats = tessellate_block(block, own, group, cap, d_iso, alpha4, progress, label)
-    cells = dilate(cells, scale, flip_offset=0.0 if flip else None)
+
+def tessellation_job(job):
+    """:func:`tessellate_block` of ``job`` = (block, own, group, cap, d_iso, alpha4, progress,
+    label, x_range); runs in a worker process when blocks go in parallel."""
+    block, own, group, cap, d_iso, alpha4, progress, label, x_range = job
+    return tessellate_block(block, own, group, cap, d_iso, alpha4, progress, label, x_range)
+
+
+def finish_block(parts, scale, flip, cleaning, periods, d, progress, label):
+    """The tessellated slabs of one block joined, mapped to the sample's frame (the upper body
+    at z0 = 0) and cleaned: ``(cells, counts, stats)``."""
+    cells = dilate(concat_cells([p[0] for p in parts]), scale, flip_offset=0.0 if flip else None)
+    stats = dict(label=label, point_sets=[p[1]["points"] for p in parts], cells=cells.n_cell,
+                 tessellation_seconds=sum(p[1]["tessellation_seconds"] for p in parts),
+                 cut_seconds=sum(p[1]["cut_seconds"] for p in parts))
     t = time.perf_counter()
     cells, counts = clean_cells(cells, cleaning, periods, d)
     stats["cleaning_seconds"] = time.perf_counter() - t
@@ -82,16 +101,35 @@ def block_job(job):
     return cells, counts, stats
 
 
-def run_blocks(jobs, parallel):
-    """:func:`block_job` of every job, in two worker processes when ``parallel``."""
-    if not parallel or len(jobs) < 2:
-        return [block_job(j) for j in jobs]
+def block_job(job):
+    """One whole block from its seeds to cleaned cells: ``job`` = (tessellation job, finishing
+    arguments of :func:`finish_block`)."""
+    tess_job, finish = job
+    return finish_block([tessellation_job(tess_job)], *finish)
+
+
+def run_blocks(blocks, parallel):
+    """Every block, as ``(tessellation jobs, finishing arguments)``, to ``(cells, counts, stats)``.
+
+    In parallel (two worker processes) the slabs of the first block go first, then the other
+    blocks (whole when they have one slab), and this process joins and cleans the first block
+    while a worker does the rest: the dominant stages of the lower body share both cores.
+    """
+    if not parallel:
+        return [finish_block([tessellation_job(j) for j in jobs], *finish) for jobs, finish in blocks]
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
-    with ProcessPoolExecutor(max_workers=min(len(jobs), os.cpu_count() or 1),
+    with ProcessPoolExecutor(max_workers=min(2, os.cpu_count() or 1),
                              mp_context=multiprocessing.get_context("fork")) as pool:
-        return list(pool.map(block_job, jobs))
+        futures = []
+        for k, (jobs, finish) in enumerate(blocks):
+            if k > 0 and len(jobs) == 1:
+                futures.append(pool.submit(block_job, (jobs[0], finish)))
+            else:
+                futures.append([pool.submit(tessellation_job, j) for j in jobs])
+        return [finish_block([f.result() for f in future], *finish) if isinstance(future, list) else future.result()
+                for future, (_, finish) in zip(futures, blocks)]
 
 
 def dilate(cells, scale, flip_offset=None):
@@ -199,10 +237,16 @@ def generate(cfg, base_dir=".", path="<config>", progress=False, stats=None):
                       periodic=periodic, group_below=GROUPS["substrate"], group_above=GROUPS["degradable"],
                       interface=interface.scaled(*scale), interface_kind=cfg["degradable"]["interface"])
     periods = (lx if periodic[0] else None, ly if periodic[1] else None)
-    common = (d_iso, alpha["alpha4"], scale)
     seeds_of = partial(block_seeds, d=d_iso, arrangement=grains["arrangement"],
                        perturbation=grains["perturbation"], alpha=alpha, rng=rng)
-    jobs = [(lower, *seeds_of(lower), *common, False, cfg["cleaning"], periods, d, progress, "lower body")]
+
+    def block_jobs(block, flip, label):
+        own, group, cap = seeds_of(block)
+        jobs = [(block, own, group, cap, d_iso, alpha["alpha4"], progress, label, x_range)
+                for x_range in slab_ranges(block, len(own))]
+        return jobs, (scale, flip, cfg["cleaning"], periods, d, progress, label)
+
+    blocks = [block_jobs(lower, False, "lower body")]
     surfaces = {"lower_top": (top.heights, lx, ly)}
     if "surface" in cfg["degradable"]:
         surfaces["interface"] = (interface.heights, lx, ly)
@@ -214,9 +258,9 @@ def generate(cfg, base_dir=".", path="<config>", progress=False, stats=None):
         upper = BlockSpec(top=flipped.scaled(*scale), z_bottom=-depth_u / scale[2], lx=lx / scale[0],
                           ly=ly / scale[1], periodic=periodic, group_below=GROUPS["upper"],
                           group_above=GROUPS["upper"])
-        jobs.append((upper, *seeds_of(upper), *common, True, cfg["cleaning"], periods, d, progress, "upper body"))
-    n_seeds = sum(len(job[1]) for job in jobs)
-    results = run_blocks(jobs, parallel=n_seeds >= PARALLEL_SEEDS)
+        blocks.append(block_jobs(upper, True, "upper body"))
+    n_seeds = sum(len(jobs[0][1]) for jobs, _ in blocks)
+    results = run_blocks(blocks, parallel=n_seeds >= PARALLEL_SEEDS)
     cleaned = [r[0] for r in results]
     counts = {}
     for _, c, block_stats in results:

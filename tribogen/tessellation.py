@@ -132,11 +132,23 @@ def with_ghosts(block, own, group, cap, band):
     return SeedSet(points=points, group=group, own=is_own)
 
 
-def ghosts_suffice(block, tess, seeds, band):
+def slab(seeds, x_range, band):
+    """The part of a :class:`SeedSet` that tessellates the own seeds with x in ``x_range``
+    ``(x0, x1)``: those seeds and, as ghosts, every point within ``band`` of the slab in x."""
+    x = seeds.points[:, 0]
+    x0, x1 = x_range
+    near = (x >= x0 - band) & (x < x1 + band)
+    own = seeds.own & (x >= x0) & (x < x1)
+    return SeedSet(points=seeds.points[near], group=seeds.group[near], own=own[near])
+
+
+def ghosts_suffice(block, tess, seeds, band, x_range=None):
     """True when every vertex of every kept candidate cell (one with a vertex under the top) is
     exact: its empty sphere (radius = distance to the cell's seed) lies where the point set is
-    complete, i.e. within ``band`` beyond the lateral faces and the bottom. The kept cells are
-    then those of the infinite (periodic or mirrored) seed set, whatever the band."""
+    complete, i.e. within ``band`` beyond the lateral faces (or beyond ``x_range``, for a
+    :func:`slab`) and the bottom. The kept cells are then those of the infinite (periodic or
+    mirrored) seed set, whatever the band."""
+    x0, x1 = (0.0, block.lx) if x_range is None else x_range
     owner_local = np.repeat(np.arange(len(tess.cells)), np.diff(tess.region_start))
     vid = tess.region_vertex
     finite = vid >= 0
@@ -148,7 +160,7 @@ def ghosts_suffice(block, tess, seeds, band):
     m = finite & kept[owner_local]
     v = v[m]
     r = np.linalg.norm(v - seeds.points[tess.cells[owner_local[m]]], axis=1)
-    ok = (v[:, 0] - r >= -band) & (v[:, 0] + r <= block.lx + band)
+    ok = (v[:, 0] - r >= x0 - band) & (v[:, 0] + r <= x1 + band)
     ok &= (v[:, 1] - r >= -band) & (v[:, 1] + r <= block.ly + band)
     ok &= v[:, 2] - r >= block.z_bottom - band
     return bool(ok.all())
@@ -183,7 +195,7 @@ def voronoi_cells(points, candidates, merge_tolerance):
     """
     vor = Voronoi(points, qhull_options="Qbb Qc Qz")
     key = grid_key(vor.vertices, merge_tolerance)
-    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    _, first, inverse = unique_rows(key, return_index=True, return_inverse=True)
     inverse = inverse.ravel()
     vertices = vor.vertices[first]
     remap = np.append(inverse, -1)          # index -1 stays -1
@@ -203,7 +215,7 @@ def voronoi_cells(points, candidates, merge_tolerance):
     rlen = np.fromiter(map(len, regions), dtype=np.int64, count=len(regions))
     rflat = remap[np.fromiter(itertools.chain.from_iterable(regions), dtype=np.int64, count=rlen.sum())]
     rcell = np.repeat(np.arange(len(regions)), rlen)
-    pairs = np.unique(np.column_stack([rcell, rflat]), axis=0)   # merged duplicates counted once
+    pairs = unique_rows(np.column_stack([rcell, rflat]))   # merged duplicates counted once
     rlen = np.bincount(pairs[:, 0], minlength=len(regions))
     return Tessellation(vertices=vertices, ridge_points=vor.ridge_points.astype(np.int64),
                         ridge_start=start, ridge_vertex=flat, cells=candidates,
@@ -215,6 +227,40 @@ def grid_key(points, tolerance):
     infinity) are clipped, which can only merge vertices that no kept cell uses."""
     limit = 2.0 ** 60
     return np.round(np.clip(np.nan_to_num(points / tolerance), -limit, limit)).astype(np.int64)
+
+
+def unique_rows(rows, return_index=False, return_inverse=False, return_counts=False):
+    """``np.unique(rows, axis=0, ...)`` for an (n, k) integer array, same order and outputs, by a
+    stable lexicographic sort (numpy's axis=0 unique sorts a void view, several times slower)."""
+    rows = np.asarray(rows)
+    n = len(rows)
+    order = np.lexsort(rows.T[::-1]) if n else np.zeros(0, dtype=np.int64)
+    ordered = rows[order]
+    new = np.ones(n, dtype=bool)
+    if n > 1:
+        new[1:] = np.any(ordered[1:] != ordered[:-1], axis=1)
+    starts = np.flatnonzero(new)
+    out = [ordered[starts]]
+    if return_index:
+        out.append(order[starts])
+    if return_inverse:
+        inverse = np.empty(n, dtype=np.int64)
+        inverse[order] = np.cumsum(new) - 1
+        out.append(inverse)
+    if return_counts:
+        out.append(np.diff(np.append(starts, n)))
+    return tuple(out) if len(out) > 1 else out[0]
+
+
+def sorted_unique(key):
+    """Sorted distinct values of a 1-D int64 array (a sort: numpy's hashing unique is slower here)."""
+    key = np.sort(key)
+    if len(key) == 0:
+        return key
+    keep = np.empty(len(key), dtype=bool)
+    keep[0] = True
+    np.not_equal(key[1:], key[:-1], out=keep[1:])
+    return key[keep]
 
 
 def polygon_successor(start):
