@@ -130,7 +130,11 @@ def _slide_candidate(c, s, w00, w01, w02, q0, g01, g02, b11, b12, b21, b22, mu, 
 def _newton_unit(c, s, a1, b1, k_cs, k_ss, k_cc, iterations):
     """Newton on the slide function from the unit direction (c, s), rotating the vector itself
     (no trigonometric call: the step is small, its rotation is a short Taylor series and the
-    vector is renormalised). Returns (converged, c, s)."""
+    vector is renormalised). Returns (converged, c, s).
+
+    Converged once the error left by the step just taken, ``|f''| step^2 / (2 |f'|)`` (Newton's
+    quadratic term), is below 1e-15 rad: a warm-started direction (Gauss-Seidel near its fixed
+    point) then costs one step instead of two."""
     for _ in range(iterations):
         f, df = _slide_function(c, s, a1, b1, k_cs, k_ss, k_cc)
         if f == 0.0:
@@ -141,16 +145,21 @@ def _newton_unit(c, s, a1, b1, k_cs, k_ss, k_cc, iterations):
         if abs(step) > 0.5:
             return False, c, s
         step2 = step * step
-        cos_step = 1.0 - step2 * (0.5 - step2 * (1.0 / 24.0 - step2 / 720.0))
-        sin_step = step * (1.0 - step2 * (1.0 / 6.0 - step2 * (1.0 / 120.0 - step2 / 5040.0)))
+        d2f = -a1 * c - b1 * s - 4.0 * k_cs * c * s + 2.0 * (k_ss - k_cc) * (c * c - s * s)
+        if abs(step) <= 1e-3:
+            # to 1e-17 below 1e-3 rad; the norm drifts by step^6 / 720
+            cos_step = 1.0 - step2 * (0.5 - step2 / 24.0)
+            sin_step = step * (1.0 - step2 / 6.0)
+        else:
+            cos_step = 1.0 - step2 * (0.5 - step2 * (1.0 / 24.0 - step2 / 720.0))
+            sin_step = step * (1.0 - step2 * (1.0 / 6.0 - step2 * (1.0 / 120.0 - step2 / 5040.0)))
         c, s = c * cos_step - s * sin_step, s * cos_step + c * sin_step
         if abs(step) > 1e-2:
             # below 1e-2 the truncated series is a rotation to 1e-20: no drift to correct
             norm = 1.0 / math.sqrt(c * c + s * s)
             c *= norm
             s *= norm
-        if abs(step) <= 1e-9:
-            # quadratic convergence: the angle just taken is exact to ~step^2, below rounding
+        if abs(d2f) * step2 <= 2e-15 * abs(df):
             return True, c, s
     f, df = _slide_function(c, s, a1, b1, k_cs, k_ss, k_cc)
     return abs(f) <= 1e-12 * abs(df), c, s

@@ -253,42 +253,292 @@ def _update_contact(wrow, base, singular_c, c, q0, q1, q2, mu_c, coh, r, relaxat
     return n0 - o0, n1 - o1, n2 - o2
 
 
-# per-contact record of the packed sweep, one contiguous row of PACK_WIDTH float64 per contact
-PACK_HA, PACK_HB, PACK_MHA, PACK_MHB = 0, 18, 36, 54
-PACK_W, PACK_WINV, PACK_OFFSET, PACK_MU, PACK_COHESION, PACK_SINGULAR = 72, 78, 84, 87, 88, 89
-PACK_WIDTH = 90
+# Per-contact record of the sweep: one contiguous float64 row per contact, everything one update
+# reads. A common header (offset w, mu, cohesion, singular flag, W_cc and its inverse), then
+# either the generic H and M^-1 H of both sides as 6x3 row-major ("generic" rows), or, when every
+# contact is a point contact between rigid bodies, the frame and the two lever arms ("point"
+# rows, 2.7x smaller: the sweep of a large problem is limited by memory traffic).
+ROW_OFFSET, ROW_MU, ROW_COHESION, ROW_SINGULAR, ROW_W = 0, 3, 4, 5, 6
+GENERIC_HA, GENERIC_HB, GENERIC_MHA, GENERIC_MHB, GENERIC_WIDTH = 18, 36, 54, 72, 90
+POINT_FRAME, POINT_LEVER_A, POINT_LEVER_B, POINT_WIDTH = 18, 27, 30, 33
+# a body of the point form: inverse masses along x, y, z, then the 3x3 rotational block
+BODY_WIDTH = 12
+POINT_FORM_TOLERANCE = 1e-12
 
 
 @jit
-def _pack_contacts(Ha, Hb, MHa, MHb, blocks, singular, w, mu, cohesion):
-    """(n_c, PACK_WIDTH) float64: everything one contact update reads, in one cache-friendly row
-    (H and M^-1 H of both sides as 6x3 row-major, W_cc and its inverse, w, mu, cohesion)."""
+def _fill_header(rows, c, blocks, singular, w, mu, cohesion):
+    for k in range(3):
+        rows[c, ROW_OFFSET + k] = w[c, k]
+    rows[c, ROW_MU] = mu[c]
+    rows[c, ROW_COHESION] = cohesion[c]
+    rows[c, ROW_SINGULAR] = 1.0 if singular[c] else 0.0
+    for k in range(12):
+        rows[c, ROW_W + k] = blocks[c, k]
+
+
+@jit
+def _generic_rows(Ha, Hb, MHa, MHb, blocks, singular, w, mu, cohesion):
+    """(n_c, GENERIC_WIDTH) float64 rows of the generic layout."""
     n_c = Ha.shape[0]
-    pack = np.zeros((n_c, PACK_WIDTH))
+    rows = np.zeros((n_c, GENERIC_WIDTH))
     for c in range(n_c):
+        _fill_header(rows, c, blocks, singular, w, mu, cohesion)
         for j in range(6):
             for k in range(3):
-                pack[c, PACK_HA + 3 * j + k] = Ha[c, j, k]
-                pack[c, PACK_HB + 3 * j + k] = Hb[c, j, k]
-                pack[c, PACK_MHA + 3 * j + k] = MHa[c, j, k]
-                pack[c, PACK_MHB + 3 * j + k] = MHb[c, j, k]
-        for k in range(12):
-            pack[c, PACK_W + k] = blocks[c, k]
-        for k in range(3):
-            pack[c, PACK_OFFSET + k] = w[c, k]
-        pack[c, PACK_MU] = mu[c]
-        pack[c, PACK_COHESION] = cohesion[c]
-        pack[c, PACK_SINGULAR] = 1.0 if singular[c] else 0.0
-    return pack
+                rows[c, GENERIC_HA + 3 * j + k] = Ha[c, j, k]
+                rows[c, GENERIC_HB + 3 * j + k] = Hb[c, j, k]
+                rows[c, GENERIC_MHA + 3 * j + k] = MHa[c, j, k]
+                rows[c, GENERIC_MHB + 3 * j + k] = MHb[c, j, k]
+    return rows
+
+
+@jit
+def _rigid_bodies(inv_mass):
+    """(n_b + 1, BODY_WIDTH) float64 and True when every inverse mass has the rigid-body form
+    (translational block diagonal, no translation-rotation coupling, as for a body whose
+    reference point is its centre of mass, blocked dofs included); the extra last row is the
+    massless "no body". (empty, False) otherwise."""
+    n_b = inv_mass.shape[0]
+    bodies = np.zeros((n_b + 1, BODY_WIDTH))
+    for b in range(n_b):
+        for i in range(3):
+            for j in range(3):
+                if inv_mass[b, i, 3 + j] != 0.0 or inv_mass[b, 3 + i, j] != 0.0 or \
+                        (i != j and inv_mass[b, i, j] != 0.0):
+                    return np.zeros((0, BODY_WIDTH)), False
+                bodies[b, 3 + 3 * i + j] = inv_mass[b, 3 + i, 3 + j]
+            bodies[b, i] = inv_mass[b, i, i]
+    return bodies, True
+
+
+@jit
+def _lever_arm(F, G, sign, rows, c, offset):
+    """Lever arm l with sign * G = skew(l) F (F orthonormal) into rows[c, offset:offset + 3];
+    False when G is not of that form to POINT_FORM_TOLERANCE."""
+    S = np.zeros((3, 3))
+    for i in range(3):
+        for j in range(3):
+            for k in range(3):
+                S[i, j] += sign * G[i, k] * F[j, k]
+    l0 = 0.5 * (S[2, 1] - S[1, 2])
+    l1 = 0.5 * (S[0, 2] - S[2, 0])
+    l2 = 0.5 * (S[1, 0] - S[0, 1])
+    scale = max(abs(l0), abs(l1), abs(l2))
+    for k in range(3):
+        # column k of skew(l) F is l x F[:, k]
+        e0 = l1 * F[2, k] - l2 * F[1, k] - sign * G[0, k]
+        e1 = l2 * F[0, k] - l0 * F[2, k] - sign * G[1, k]
+        e2 = l0 * F[1, k] - l1 * F[0, k] - sign * G[2, k]
+        if max(abs(e0), abs(e1), abs(e2)) > POINT_FORM_TOLERANCE * scale:
+            return False
+    rows[c, offset] = l0
+    rows[c, offset + 1] = l1
+    rows[c, offset + 2] = l2
+    return True
+
+
+@jit
+def _point_rows(body_a, body_b, Ha, Hb, blocks, singular, w, mu, cohesion):
+    """(n_c, POINT_WIDTH) float64 rows of the point layout and True when every contact is a
+    point contact: Hb = [F; skew(l_b) F], Ha = -[F; skew(l_a) F] (the NLGS_INTERFACE point
+    contact) with F orthonormal; (empty, False) at the first contact that is not."""
+    n_c = Ha.shape[0]
+    rows = np.zeros((n_c, POINT_WIDTH))
+    F = np.zeros((3, 3))
+    for c in range(n_c):
+        _fill_header(rows, c, blocks, singular, w, mu, cohesion)
+        a = body_a[c]
+        b = body_b[c]
+        if b >= 0:
+            F[:, :] = Hb[c, :3, :]
+        elif a >= 0:
+            F[:, :] = -Ha[c, :3, :]
+        else:
+            continue
+        for i in range(3):
+            for j in range(3):
+                dot = F[0, i] * F[0, j] + F[1, i] * F[1, j] + F[2, i] * F[2, j]
+                if abs(dot - (1.0 if i == j else 0.0)) > POINT_FORM_TOLERANCE:
+                    return np.zeros((0, POINT_WIDTH)), False
+                rows[c, POINT_FRAME + 3 * i + j] = F[i, j]
+                if a >= 0 and b >= 0 and Ha[c, i, j] != -F[i, j]:
+                    return np.zeros((0, POINT_WIDTH)), False
+        if a >= 0 and not _lever_arm(F, Ha[c, 3:, :], -1.0, rows, c, POINT_LEVER_A):
+            return np.zeros((0, POINT_WIDTH)), False
+        if b >= 0 and not _lever_arm(F, Hb[c, 3:, :], 1.0, rows, c, POINT_LEVER_B):
+            return np.zeros((0, POINT_WIDTH)), False
+    return rows, True
+
+
+@jit
+def _row_velocity(point, row, v, a, b):
+    """u_c = H_c^T v + w_c from a row (three floats). Generic rows: a, b may be -1. Point rows:
+    u = F^T ((v_b + omega_b x l_b) - (v_a + omega_a x l_a)) + w, a and b always valid rows of v
+    (the massless last row of v stands for "no body")."""
+    u0 = row[ROW_OFFSET]
+    u1 = row[ROW_OFFSET + 1]
+    u2 = row[ROW_OFFSET + 2]
+    if point:
+        la0 = row[POINT_LEVER_A]
+        la1 = row[POINT_LEVER_A + 1]
+        la2 = row[POINT_LEVER_A + 2]
+        lb0 = row[POINT_LEVER_B]
+        lb1 = row[POINT_LEVER_B + 1]
+        lb2 = row[POINT_LEVER_B + 2]
+        g0 = v[b, 0] + v[b, 4] * lb2 - v[b, 5] * lb1 - (v[a, 0] + v[a, 4] * la2 - v[a, 5] * la1)
+        g1 = v[b, 1] + v[b, 5] * lb0 - v[b, 3] * lb2 - (v[a, 1] + v[a, 5] * la0 - v[a, 3] * la2)
+        g2 = v[b, 2] + v[b, 3] * lb1 - v[b, 4] * lb0 - (v[a, 2] + v[a, 3] * la1 - v[a, 4] * la0)
+        f = POINT_FRAME
+        u0 += row[f] * g0 + row[f + 3] * g1 + row[f + 6] * g2
+        u1 += row[f + 1] * g0 + row[f + 4] * g1 + row[f + 7] * g2
+        u2 += row[f + 2] * g0 + row[f + 5] * g1 + row[f + 8] * g2
+        return u0, u1, u2
+    if a >= 0:
+        for j in range(6):
+            vj = v[a, j]
+            u0 += row[GENERIC_HA + 3 * j] * vj
+            u1 += row[GENERIC_HA + 3 * j + 1] * vj
+            u2 += row[GENERIC_HA + 3 * j + 2] * vj
+    if b >= 0:
+        for j in range(6):
+            vj = v[b, j]
+            u0 += row[GENERIC_HB + 3 * j] * vj
+            u1 += row[GENERIC_HB + 3 * j + 1] * vj
+            u2 += row[GENERIC_HB + 3 * j + 2] * vj
+    return u0, u1, u2
+
+
+@jit
+def _point_push(bodies, v, body, l0, l1, l2, p0, p1, p2, sign):
+    """v[body] += sign * M^-1 [p; l x p] for a rigid body (BODY_WIDTH layout)."""
+    m0 = sign * (l1 * p2 - l2 * p1)
+    m1 = sign * (l2 * p0 - l0 * p2)
+    m2 = sign * (l0 * p1 - l1 * p0)
+    v[body, 0] += sign * bodies[body, 0] * p0
+    v[body, 1] += sign * bodies[body, 1] * p1
+    v[body, 2] += sign * bodies[body, 2] * p2
+    v[body, 3] += bodies[body, 3] * m0 + bodies[body, 4] * m1 + bodies[body, 5] * m2
+    v[body, 4] += bodies[body, 6] * m0 + bodies[body, 7] * m1 + bodies[body, 8] * m2
+    v[body, 5] += bodies[body, 9] * m0 + bodies[body, 10] * m1 + bodies[body, 11] * m2
+
+
+@jit
+def _row_scatter(point, row, bodies, v, a, b, none, d0, d1, d2):
+    """v += M^-1 H_c d for the impulse change d of one contact (rows as ``_row_velocity``;
+    ``none``: the index of the "no body" row of v in the point layout)."""
+    if point:
+        f = POINT_FRAME
+        p0 = row[f] * d0 + row[f + 1] * d1 + row[f + 2] * d2
+        p1 = row[f + 3] * d0 + row[f + 4] * d1 + row[f + 5] * d2
+        p2 = row[f + 6] * d0 + row[f + 7] * d1 + row[f + 8] * d2
+        if b != none:
+            _point_push(bodies, v, b, row[POINT_LEVER_B], row[POINT_LEVER_B + 1],
+                        row[POINT_LEVER_B + 2], p0, p1, p2, 1.0)
+        if a != none:
+            _point_push(bodies, v, a, row[POINT_LEVER_A], row[POINT_LEVER_A + 1],
+                        row[POINT_LEVER_A + 2], p0, p1, p2, -1.0)
+        return
+    if a >= 0:
+        for j in range(6):
+            v[a, j] += (row[GENERIC_MHA + 3 * j] * d0 + row[GENERIC_MHA + 3 * j + 1] * d1
+                        + row[GENERIC_MHA + 3 * j + 2] * d2)
+    if b >= 0:
+        for j in range(6):
+            v[b, j] += (row[GENERIC_MHB + 3 * j] * d0 + row[GENERIC_MHB + 3 * j + 1] * d1
+                        + row[GENERIC_MHB + 3 * j + 2] * d2)
+
+
+@jit
+def _scatter_all(point, rows, bodies, v, ia, ib, none, x):
+    """v += M^-1 H x for impulses x (n_c, 3) of every contact."""
+    for c in range(rows.shape[0]):
+        if x[c, 0] != 0.0 or x[c, 1] != 0.0 or x[c, 2] != 0.0:
+            _row_scatter(point, rows[c], bodies, v, ia[c], ib[c], none, x[c, 0], x[c, 1],
+                         x[c, 2])
+
+
+@jit
+def _rows_natural_map_sums(point, rows, v, ia, ib, r):
+    """(sum |F|^2, sum |u|^2, sum |r'|^2) over the contacts, from the rows."""
+    sum_f = 0.0
+    sum_u = 0.0
+    sum_r = 0.0
+    for c in range(rows.shape[0]):
+        row = rows[c]
+        u0, u1, u2 = _row_velocity(point, row, v, ia[c], ib[c])
+        r0 = r[c, 0] + row[ROW_COHESION]
+        f0, f1, f2 = natural_map_residual(r0, r[c, 1], r[c, 2], u0, u1, u2, row[ROW_MU])
+        sum_f += f0 * f0 + f1 * f1 + f2 * f2
+        sum_u += u0 * u0 + u1 * u1 + u2 * u2
+        sum_r += r0 * r0 + r[c, 1] * r[c, 1] + r[c, 2] * r[c, 2]
+    return sum_f, sum_u, sum_r
 
 
 IDLE_SWEEPS = 2
 IDLE_VISIT = 4
+# LMGC90's 'Maxm' sums, accumulated during a sweep (``_maxm_accumulate``, ``_maxm_error``)
+MAXM_WRWR, MAXM_WRR, MAXM_DVOR, MAXM_DVDV, MAXM_DVDVRR, MAXM_ACTIVE, MAXM_WIDTH = range(7)
 
 
 @jit
-def _sweep_packed(order, body_a, body_b, pack, v, r, relaxation, idle, sweep, skip_open):
-    """One Gauss-Seidel sweep over the contacts in ``order``; returns (sum |dr|^2, sum |r|^2).
+def _maxm_accumulate(wrow, base, d0, d1, d2, r0, r1, r2, acc):
+    """Add one contact to LMGC90's 'Maxm' sums: WR = W_cc r (the velocity of the contact's own
+    impulse), DV = W_cc dr (its change in this sweep), over the contacts carrying an impulse."""
+    if r0 == 0.0 and r1 == 0.0 and r2 == 0.0 and d0 == 0.0 and d1 == 0.0 and d2 == 0.0:
+        return
+    w00 = wrow[base]
+    w01 = wrow[base + 1]
+    w02 = wrow[base + 2]
+    w11 = wrow[base + 3]
+    w12 = wrow[base + 4]
+    w22 = wrow[base + 5]
+    wr0 = w00 * r0 + w01 * r1 + w02 * r2
+    wr1 = w01 * r0 + w11 * r1 + w12 * r2
+    wr2 = w02 * r0 + w12 * r1 + w22 * r2
+    dv0 = w00 * d0 + w01 * d1 + w02 * d2
+    dv1 = w01 * d0 + w11 * d1 + w12 * d2
+    dv2 = w02 * d0 + w12 * d1 + w22 * d2
+    dvdv = dv0 * dv0 + dv1 * dv1 + dv2 * dv2
+    acc[MAXM_WRWR] += wr0 * wr0 + wr1 * wr1 + wr2 * wr2
+    acc[MAXM_WRR] += wr0 * r0 + wr1 * r1 + wr2 * r2
+    acc[MAXM_DVOR] += dv0 * r0 + dv1 * r1 + dv2 * r2
+    acc[MAXM_DVDV] = max(acc[MAXM_DVDV], dvdv)
+    acc[MAXM_DVDVRR] = max(acc[MAXM_DVDVRR], dvdv * (r0 * r0 + r1 * r1 + r2 * r2))
+    if r0 != 0.0 or r1 != 0.0 or r2 != 0.0:
+        acc[MAXM_ACTIVE] += 1.0
+
+
+@jit
+def _ratio(numerator, denominator):
+    if numerator == 0.0:
+        return 0.0
+    if denominator == 0.0:
+        return np.inf
+    return numerator / denominator
+
+
+@jit
+def _maxm_error(acc):
+    """LMGC90's 'Maxm' criterion as one number (converged when <= tol): the largest of
+    MaxmDV = max |W_cc dr_c| / QuadWR, MaxmDVR = max |W_cc dr_c| |r_c| / MeanWRR and
+    |MeanDVoR| = |sum W_cc dr_c . r_c| / sum W_cc r_c . r_c, with QuadWR = sqrt(mean |W_cc
+    r_c|^2) and MeanWRR = mean W_cc r_c . r_c over the N contacts carrying an impulse."""
+    active = acc[MAXM_ACTIVE]
+    if active == 0.0:
+        return 0.0 if acc[MAXM_DVDV] == 0.0 else np.inf
+    quad_wr = math.sqrt(acc[MAXM_WRWR] / active)
+    mean_wrr = acc[MAXM_WRR] / active
+    return max(_ratio(math.sqrt(acc[MAXM_DVDV]), quad_wr),
+               _ratio(math.sqrt(acc[MAXM_DVDVRR]), mean_wrr),
+               _ratio(abs(acc[MAXM_DVOR]), acc[MAXM_WRR]))
+
+
+@jit
+def _sweep(order, point, rows, bodies, v, ia, ib, none, r, relaxation, idle, sweep, skip_open,
+           maxm, acc):
+    """One Gauss-Seidel sweep over the contacts in ``order``; returns (sum |dr|^2, sum |r|^2,
+    local solves done). With ``maxm`` the 'Maxm' sums are accumulated into ``acc``.
 
     A contact open (r = 0) at its last IDLE_SWEEPS visits is visited only every IDLE_VISIT-th
     sweep (staggered by contact index): such contacts are most of the cost of a sweep in a loose
@@ -297,57 +547,41 @@ def _sweep_packed(order, body_a, body_b, pack, v, r, relaxation, idle, sweep, sk
     """
     sum_dr = 0.0
     sum_r = 0.0
+    updates = 0
     for idx in range(order.shape[0]):
         c = order[idx]
         if skip_open and idle[c] >= IDLE_SWEEPS and (sweep + c) % IDLE_VISIT != 0:
             continue
-        row = pack[c]
-        a = body_a[c]
-        b = body_b[c]
-        u0 = row[PACK_OFFSET]
-        u1 = row[PACK_OFFSET + 1]
-        u2 = row[PACK_OFFSET + 2]
-        if a >= 0:
-            for j in range(6):
-                vj = v[a, j]
-                u0 += row[PACK_HA + 3 * j] * vj
-                u1 += row[PACK_HA + 3 * j + 1] * vj
-                u2 += row[PACK_HA + 3 * j + 2] * vj
-        if b >= 0:
-            for j in range(6):
-                vj = v[b, j]
-                u0 += row[PACK_HB + 3 * j] * vj
-                u1 += row[PACK_HB + 3 * j + 1] * vj
-                u2 += row[PACK_HB + 3 * j + 2] * vj
-        coh = row[PACK_COHESION]
+        row = rows[c]
+        a = ia[c]
+        b = ib[c]
+        u0, u1, u2 = _row_velocity(point, row, v, a, b)
+        coh = row[ROW_COHESION]
         was_open = r[c, 0] + coh == 0.0
-        d0, d1, d2 = _update_contact(row, PACK_W, row[PACK_SINGULAR] != 0.0, c, u0, u1, u2,
-                                     row[PACK_MU], coh, r, relaxation)
+        d0, d1, d2 = _update_contact(row, ROW_W, row[ROW_SINGULAR] != 0.0, c, u0, u1, u2,
+                                     row[ROW_MU], coh, r, relaxation)
+        updates += 1
         if was_open and r[c, 0] + coh == 0.0:
             idle[c] += 1
         else:
             idle[c] = 0
         if d0 != 0.0 or d1 != 0.0 or d2 != 0.0:
-            if a >= 0:
-                for j in range(6):
-                    v[a, j] += (row[PACK_MHA + 3 * j] * d0 + row[PACK_MHA + 3 * j + 1] * d1
-                                + row[PACK_MHA + 3 * j + 2] * d2)
-            if b >= 0:
-                for j in range(6):
-                    v[b, j] += (row[PACK_MHB + 3 * j] * d0 + row[PACK_MHB + 3 * j + 1] * d1
-                                + row[PACK_MHB + 3 * j + 2] * d2)
+            _row_scatter(point, row, bodies, v, a, b, none, d0, d1, d2)
         sum_dr += d0 * d0 + d1 * d1 + d2 * d2
         sum_r += r[c, 0] * r[c, 0] + r[c, 1] * r[c, 1] + r[c, 2] * r[c, 2]
-    return sum_dr, sum_r
+        if maxm:
+            _maxm_accumulate(row, ROW_W, d0, d1, d2, r[c, 0], r[c, 1], r[c, 2], acc)
+    return sum_dr, sum_r, updates
 
 
 @jit
-def _momentum_step(body_a, body_b, MHa, MHb, v, r, r_start, direction, change_before):
+def _momentum_step(r, r_start, direction, change_before, move):
     """NNCG (Silcowitz, Niebe & Erleben 2010): after a sweep took r_start to r, with
     delta = r - r_start and beta = |delta|^2 / |delta_before|^2, move r by beta * direction
-    (v follows through M^-1 H) and set direction = beta * direction + delta; beta > 1 restarts
-    (direction = delta). The next sweep projects every contact back on its cone; the
-    convergence test is always made right after a sweep. Returns |delta|^2."""
+    and set direction = beta * direction + delta; beta > 1 restarts (direction = delta). The
+    move is left in ``move`` (n_c, 3) for the caller to scatter into v through M^-1 H. The next
+    sweep projects every contact back on its cone; the convergence test is always made right
+    after a sweep. Returns |delta|^2."""
     n_c = r.shape[0]
     change = 0.0
     for c in range(n_c):
@@ -358,18 +592,11 @@ def _momentum_step(body_a, body_b, MHa, MHb, v, r, r_start, direction, change_be
     if beta > 1.0:
         beta = 0.0
     for c in range(n_c):
-        m0 = beta * direction[c, 0]
-        m1 = beta * direction[c, 1]
-        m2 = beta * direction[c, 2]
-        direction[c, 0] = m0 + r[c, 0] - r_start[c, 0]
-        direction[c, 1] = m1 + r[c, 1] - r_start[c, 1]
-        direction[c, 2] = m2 + r[c, 2] - r_start[c, 2]
-        if m0 != 0.0 or m1 != 0.0 or m2 != 0.0:
-            r[c, 0] += m0
-            r[c, 1] += m1
-            r[c, 2] += m2
-            _scatter(body_a, MHa, c, m0, m1, m2, v)
-            _scatter(body_b, MHb, c, m0, m1, m2, v)
+        for k in range(3):
+            m = beta * direction[c, k]
+            direction[c, k] = m + r[c, k] - r_start[c, k]
+            r[c, k] += m
+            move[c, k] = m
     return change
 
 
@@ -412,10 +639,21 @@ def _check_interval(check_every, sweeps):
     return max(1, sweeps // 16)
 
 
+NORM_QUAD, NORM_NATURAL, NORM_MAXM = 0, 1, 2
+
+
+@jit
+def _change_error(norm_kind, sum_dr, sum_r, acc):
+    """The error of the sweep just done in a sweep-change norm (quad or maxm)."""
+    if norm_kind == NORM_MAXM:
+        return _maxm_error(acc)
+    return math.sqrt(sum_dr / sum_r) if sum_r > 0.0 else math.sqrt(sum_dr)
+
+
 @jit
 def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max_sweeps,
                relaxation, norm_kind, ordering=0, check_every=0, seed=0, skip_open=True,
-               acceleration=0):
+               acceleration=0, point_form=True, stats=None):
     """Matrix-free NLGS through body velocities (see module docstring and NLGS_INTERFACE.md).
 
     body_a, body_b : (n_c,) int64, body index or -1 (no body).
@@ -424,56 +662,85 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
     v : (n_b, 6) float64, m/s and rad/s; IN v_free, OUT v_free + M^-1 H r.
     w : (n_c, 3) float64, m/s. mu : (n_c,) float64. cohesion : (n_c,) float64, N s, >= 0.
     r : (n_c, 3) float64, N s; IN warm start, OUT solution.
-    tol : float; max_sweeps : int; relaxation : float in (0, 2]; norm_kind : 0 quad, 1 natural.
+    tol : float; max_sweeps : int; relaxation : float in (0, 2];
+    norm_kind : 0 'quad' (relative change of r over a sweep), 1 natural-map error (CONTRACT),
+    2 LMGC90's 'Maxm' (``_maxm_error``: largest |W_cc dr_c| against the mean |W_cc r_c|, and
+    the same weighted by |r_c|; severe where 'quad' lets one bad contact hide among many).
     ordering : 0 forward, 1 symmetric, 2 shuffled, 3 backward; check_every : sweeps between
     natural-map evaluations (norm_kind 1), 0 = adaptive (``_check_interval``); seed : of the
     shuffle; skip_open : visit contacts open at their last visits only every IDLE_VISIT-th
-    sweep (``_sweep_packed``); acceleration : 0 none, 1 nonsmooth nonlinear conjugate
-    gradient momentum between sweeps (``_momentum_step``).
+    sweep (``_sweep``); acceleration : 0 none, 1 nonsmooth nonlinear conjugate gradient
+    momentum between sweeps (``_momentum_step``); point_form : use the compact point-contact
+    rows when every contact is a point contact between rigid bodies (``_point_rows``,
+    ``_rigid_bodies``; the same iterates up to rounding, 2.7x less memory per contact);
+    stats : None, or (>= 2,) int64 receiving [local solves done, natural-map evaluations].
     Returns (sweeps done, final error in the chosen norm).
     """
     n_c = Ha.shape[0]
     if n_c == 0:
         return 0, 0.0
+    n_b = inv_mass.shape[0]
     MHa = _generalised_inverse_mass_times_h(body_a, Ha, inv_mass)
     MHb = _generalised_inverse_mass_times_h(body_b, Hb, inv_mass)
     blocks, singular = _delassus_blocks(body_a, body_b, Ha, Hb, MHa, MHb)
+    point = False
+    bodies = np.zeros((0, BODY_WIDTH))
+    rows = np.zeros((0, POINT_WIDTH))
+    if point_form:
+        bodies, point = _rigid_bodies(inv_mass)
+        if point:
+            rows, point = _point_rows(body_a, body_b, Ha, Hb, blocks, singular, w, mu, cohesion)
+    if point:
+        # the massless row n_b of v_work stands for "no body": the sweep never branches on it
+        none = n_b
+    else:
+        none = -1
+        rows = _generic_rows(Ha, Hb, MHa, MHb, blocks, singular, w, mu, cohesion)
+    v_work = np.zeros((n_b + 1, 6))
+    v_work[:n_b] = v
+    ia = np.where(body_a >= 0, body_a, none)
+    ib = np.where(body_b >= 0, body_b, none)
     sum_q = 0.0
-    if norm_kind == 1:
-        sum_q = _free_velocity_norm2(body_a, body_b, Ha, Hb, v, w)
-    for c in range(n_c):
-        _scatter(body_a, MHa, c, r[c, 0], r[c, 1], r[c, 2], v)
-        _scatter(body_b, MHb, c, r[c, 0], r[c, 1], r[c, 2], v)
-    pack = _pack_contacts(Ha, Hb, MHa, MHb, blocks, singular, w, mu, cohesion)
+    if norm_kind == NORM_NATURAL:
+        zero = np.zeros((n_c, 3))
+        sum_q = _rows_natural_map_sums(point, rows, v_work, ia, ib, zero)[1]
+    _scatter_all(point, rows, bodies, v_work, ia, ib, none, r)
     if ordering == 2:
         np.random.seed(seed)
     order = np.arange(n_c)
     idle = np.zeros(n_c, dtype=np.int64)
+    acc = np.zeros(MAXM_WIDTH)
     error = np.inf
     sweeps = 0
+    updates = 0
+    checks = 0
     next_check = _check_interval(check_every, 0)
     best = np.inf
     best_sweep = 0
     r_start = r.copy()
     direction = np.zeros((n_c, 3))
+    move = np.zeros((n_c, 3))
     change_before = 0.0
     while sweeps < max_sweeps:
         _next_order(order, sweeps, ordering)
         if acceleration:
             r_start[:] = r
-        sum_dr, sum_r = _sweep_packed(order, body_a, body_b, pack, v, r, relaxation, idle,
-                                      sweeps, skip_open)
+        acc[:] = 0.0
+        sum_dr, sum_r, done = _sweep(order, point, rows, bodies, v_work, ia, ib, none, r,
+                                     relaxation, idle, sweeps, skip_open,
+                                     norm_kind == NORM_MAXM, acc)
+        updates += done
         sweeps += 1
-        if norm_kind == 0:
-            error = math.sqrt(sum_dr / sum_r) if sum_r > 0.0 else math.sqrt(sum_dr)
+        if norm_kind != NORM_NATURAL:
+            error = _change_error(norm_kind, sum_dr, sum_r, acc)
             if error <= tol:
                 # skipped contacts have not been looked at this sweep: confirm with all of them
                 if idle_count(idle) == 0 or sweeps == max_sweeps:
                     break
                 idle[:] = 0
         elif sweeps >= next_check or sweeps == max_sweeps:
-            sum_f, sum_u, sum_rr = _natural_map_sums(body_a, body_b, Ha, Hb, v, w, mu, cohesion,
-                                                     r)
+            sum_f, sum_u, sum_rr = _rows_natural_map_sums(point, rows, v_work, ia, ib, r)
+            checks += 1
             error = _relative_error(sum_f, sum_q, sum_u, sum_rr)
             if error <= tol:
                 break
@@ -481,8 +748,12 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
                                                              relaxation)
             next_check = sweeps + _check_interval(check_every, sweeps)
         if acceleration and sweeps < max_sweeps:
-            change_before = _momentum_step(body_a, body_b, MHa, MHb, v, r, r_start, direction,
-                                           change_before)
+            change_before = _momentum_step(r, r_start, direction, change_before, move)
+            _scatter_all(point, rows, bodies, v_work, ia, ib, none, move)
+    v[:] = v_work[:n_b]
+    if stats is not None:
+        stats[0] = updates
+        stats[1] = checks
     return sweeps, error
 
 

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from solver.local import solve_local_coulomb, symmetric_inverse
-from solver.nlgs import natural_map_error, solve_nlgs, solve_nlgs_assembled
+from solver.nlgs import (_point_rows, _rigid_bodies, natural_map_error, solve_nlgs,
+                         solve_nlgs_assembled)
 
 GRAVITY = 9.81
 STEP = 1e-3
@@ -386,3 +387,115 @@ def test_conjugate_gradient_momentum_reaches_the_same_tolerance_and_stays_in_the
     assert np.allclose(v.ravel(), v_free.ravel() + inv_mass @ H @ r.ravel())
     scale = max(np.linalg.norm(q), np.linalg.norm(r), np.linalg.norm(u))
     assert np.linalg.norm(natural_residual_numpy(r, u, problem["mu"])) <= 1e-10 * scale
+
+
+# ------------------------------------------------------------------ point-contact rows, 'Maxm'
+
+def rigid_point_problem(seed, n_body=7, n_contact=18):
+    """Random point contacts between rigid bodies: inverse masses with a diagonal translational
+    block and a full rotational one (the form the compact rows need), one body blocked in z
+    and in every rotation."""
+    rng = np.random.default_rng(seed)
+    problem = random_problem(rng, n_body=n_body, n_contact=n_contact)
+    for b in range(n_body):
+        a = rng.normal(size=(3, 3))
+        problem["inv_mass"][b] = 0.0
+        problem["inv_mass"][b, :3, :3] = np.diag(rng.uniform(0.5, 2.0, size=3))
+        problem["inv_mass"][b, 3:, 3:] = a @ a.T + 0.1 * np.eye(3)
+    problem["inv_mass"][0, 2:, :] = 0.0
+    problem["inv_mass"][0, :, 2:] = 0.0
+    H, inv_mass, W = dense_delassus(problem, n_body)
+    v_free = rng.normal(size=(n_body, 6))
+    q = H.T @ v_free.ravel() + problem["w"].ravel()
+    return problem, H, inv_mass, W, v_free, q
+
+
+def test_point_rows_are_used_only_for_point_contacts_between_rigid_bodies():
+    problem = rigid_point_problem(20)[0]
+    bodies, rigid = _rigid_bodies(problem["inv_mass"])
+    assert rigid
+    n_c = problem["mu"].size
+    blocks, singular = np.zeros((n_c, 12)), np.zeros(n_c, dtype=np.bool_)
+    args = (problem["body_a"], problem["body_b"], problem["Ha"], problem["Hb"], blocks,
+            singular, problem["w"], problem["mu"], problem["cohesion"])
+    rows, point = _point_rows(*args)
+    assert point
+    # a lever arm recovered from H: row 3 of Hb is (l x F[:, k])_x = l_y F_zk - l_z F_yk
+    k = 4
+    lever = rows[k, 30:33]
+    frame = problem["Hb"][k, :3]
+    assert np.allclose(problem["Hb"][k, 3:], np.cross(lever, frame.T).T, atol=1e-13)
+    problem["Hb"][k, 3, 0] += 1e-6  # no longer a point contact
+    assert not _point_rows(*args)[1]
+    full = problem["inv_mass"].copy()
+    full[1, 0, 4] = full[1, 4, 0] = 0.01  # translation-rotation coupling
+    assert not _rigid_bodies(full)[1]
+
+
+@pytest.mark.parametrize("seed", [21, 24])
+def test_point_rows_give_the_generic_iterates_and_the_dense_solution(seed):
+    problem, H, inv_mass, W, v_free, q = rigid_point_problem(seed)
+    problem["cohesion"][:] = np.random.default_rng(seed).uniform(0.0, 0.1, size=18)
+    results = []
+    for point_form in (True, False):
+        p = {k: (x.copy() if isinstance(x, np.ndarray) else x) for k, x in problem.items()}
+        v = v_free.copy()
+        stats = np.zeros(2, dtype=np.int64)
+        solve_nlgs(p["body_a"], p["body_b"], p["Ha"], p["Hb"], p["inv_mass"], v, p["w"],
+                   p["mu"], p["cohesion"], p["r"], 0.0, 9, 1.0, 0, 0, 0, 0, False, 0,
+                   point_form, stats)
+        assert stats[0] == 9 * 18  # every contact solved in each of the 9 sweeps
+        results.append((p["r"], v))
+    assert np.allclose(results[0][0], results[1][0], rtol=1e-9, atol=1e-13)
+    assert np.allclose(results[0][1], results[1][1], rtol=1e-9, atol=1e-13)
+    v = v_free.copy()
+    sweeps, error = run(problem, v, tol=1e-12, max_sweeps=50000)
+    r = problem["r"]
+    assert error <= 1e-12
+    assert np.allclose(v.ravel(), v_free.ravel() + inv_mass @ H @ r.ravel())
+    r_shift = r.copy()
+    r_shift[:, 0] += problem["cohesion"]
+    u = (W @ r.ravel() + q).reshape(-1, 3)
+    assert np.linalg.norm(natural_residual_numpy(r_shift, u, problem["mu"])) <= 1e-12 * max(
+        np.linalg.norm(q), np.linalg.norm(r_shift), np.linalg.norm(u))
+
+
+def maxm_numpy(W, r_before, r_after):
+    """LMGC90's 'Maxm' of one sweep from r_before to r_after, written from its definition:
+    MaxmDV, MaxmDVR and MeanDVoR over the contacts carrying an impulse."""
+    n_c = r_after.shape[0]
+    blocks = np.array([W[3 * c:3 * c + 3, 3 * c:3 * c + 3] for c in range(n_c)])
+    dr = r_after - r_before
+    wr = np.einsum("cij,cj->ci", blocks, r_after)
+    dv = np.einsum("cij,cj->ci", blocks, dr)
+    counted = np.any(r_after != 0.0, axis=1) | np.any(dr != 0.0, axis=1)
+    active = np.any(r_after != 0.0, axis=1).sum()
+    quad_wr = np.sqrt((wr[counted] ** 2).sum() / active)
+    mean_wrr = (wr[counted] * r_after[counted]).sum() / active
+    dv_norm = np.linalg.norm(dv, axis=1)
+    maxm_dv = dv_norm.max() / quad_wr
+    maxm_dvr = (dv_norm * np.linalg.norm(r_after, axis=1)).max() / mean_wrr
+    mean_dvor = abs((dv * r_after).sum()) / (wr * r_after).sum()
+    return max(maxm_dv, maxm_dvr, mean_dvor)
+
+
+@pytest.mark.parametrize("rigid", [False, True])
+def test_maxm_norm_is_lmgc90s_definition_and_stops_the_sweeps(rigid):
+    problem, H, inv_mass, W, v_free, q = (rigid_point_problem(23) if rigid else
+                                          random_case(23, n_body=6, n_contact=14))
+    v = v_free.copy()
+    run(problem, v, tol=0.0, max_sweeps=5, norm_kind=0)
+    r_before = problem["r"].copy()
+    v = v_free.copy()
+    sweeps, error = run(problem, v, tol=0.0, max_sweeps=1, norm_kind=2)
+    expected = maxm_numpy(W, r_before, problem["r"])
+    assert sweeps == 1 and expected > 0.0
+    assert error == pytest.approx(expected, rel=1e-9)
+    problem["r"][:] = 0.0
+    v = v_free.copy()
+    sweeps, error = run(problem, v, tol=1e-9, max_sweeps=50000, norm_kind=2)
+    assert error <= 1e-9 and sweeps > 1
+    u = (W @ problem["r"].ravel() + q).reshape(-1, 3)
+    # a small change per sweep at this tolerance: the natural-map error is small as well
+    assert np.linalg.norm(natural_residual_numpy(problem["r"], u, problem["mu"])) <= 1e-6 * max(
+        np.linalg.norm(q), np.linalg.norm(problem["r"]), np.linalg.norm(u))
