@@ -17,8 +17,10 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
+from comparisons.overlap import BodyGeometry, penetrations
 from tribogen import formats
 
+OVERLAP_LIMIT = 0.02            # fraction of a grain: beyond it a penalty run is not near the rigid limit
 MSER_BATCH = 5                  # MSER-5: batch means of 5 samples (White 1997)
 BAND_LOW, BAND_HIGH = 0.10, 0.90
 
@@ -291,6 +293,8 @@ class FileAnalysis:
     velocity: np.ndarray            # (n_body, 3) m/s at the snapshot
     free: np.ndarray                # (n_body,) bool
     lx: float                       # m, for folding x into the periodic box in side views
+    overlap_max: float = math.nan   # largest overlap growth at the snapshot / the smaller grain's size
+    overlap_where: str = ""         # which pair, for the notes
     notes: list = field(default_factory=list)
 
     def summary(self):
@@ -316,10 +320,46 @@ class FileAnalysis:
             "velocity_jump": self.velocity_jump,
             "detached_fraction": self.detached_fraction,
             "n_degradable": self.n_degradable,
+            "overlap_max": self.overlap_max,
             "sample": self.sample_path,
             "settings": self.settings,
             "notes": list(self.notes),
         }
+
+
+_GEOMETRY_CACHE = {}
+
+
+def snapshot_overlap(sample, sample_path, body_group, motion, position, orientation):
+    """Largest overlap of two bodies in a snapshot, beyond what the sample itself has.
+
+    The depth of each pair (exact, by separating axes: :mod:`comparisons.overlap`) minus its depth
+    in the sample (cleaning leaves overlaps of a fraction of a percent), over the size (cube root
+    of the volume) of the smaller of the two. Pairs of two fixed bodies or of two parts of one
+    rigid group are skipped. Returns (fraction, description of the worst pair).
+    """
+    key = (os.path.abspath(sample_path), os.path.getmtime(sample_path))
+    if key not in _GEOMETRY_CACHE:
+        geometry = BodyGeometry(sample)
+        moving = np.array([motion.get(g) != "fixed" for g in body_group])
+        rigid = np.array([motion.get(g) == "rigid" for g in body_group])
+
+        def skip(i, j):
+            return not (moving[i] or moving[j]) or (rigid[i] and body_group[i] == body_group[j])
+        identity = np.tile([1.0, 0.0, 0.0, 0.0], (sample.n_body, 1))
+        start = {}
+        for depth, i, j, _ in penetrations(geometry, sample.centroid, identity, skip):
+            start[(i, j)] = max(depth, start.get((i, j), 0.0))
+        _GEOMETRY_CACHE.clear()
+        _GEOMETRY_CACHE[key] = (geometry, skip, start)
+    geometry, skip, start = _GEOMETRY_CACHE[key]
+    worst, where = 0.0, ""
+    for depth, i, j, kind in penetrations(geometry, position, orientation, skip):
+        growth = (depth - start.get((i, j), 0.0)) / min(geometry.size[i], geometry.size[j])
+        if growth > worst:
+            worst = growth
+            where = f"bodies {i} ({body_group[i]}) and {j} ({body_group[j]}), {kind}, {depth:.3g} m"
+    return float(worst), where
 
 
 def load_results(path, allow_incomplete=False):
@@ -387,12 +427,18 @@ def analyse_results(path, options=None, label=None):
         position = velocity = np.zeros((0, 3))
         profile = velocity_profile([], [], bin_width)
         snap_time, upper_vx, detached, n_deg = math.nan, math.nan, math.nan, 0
+        overlap, overlap_where = math.nan, ""
     else:
         snap_time, arrays = snap
         position, velocity = arrays["position"], arrays["velocity"]
         if len(position) != sample.n_body:
             raise formats.FormatError(path, "/snapshots/position",
                                       f"{len(position)} bodies, but sample {sample_path} has {sample.n_body}")
+        overlap, overlap_where = snapshot_overlap(sample, sample_path, body_group, motion, position,
+                                                  arrays["orientation"])
+        if overlap > OVERLAP_LIMIT:
+            notes.append(f"grains overlap by up to {overlap:.1%} of a grain at the snapshot ({overlap_where}): "
+                         f"beyond {OVERLAP_LIMIT:.0%} a penalty run is far from the rigid limit")
         profile = velocity_profile(position[free, 2], velocity[free, 0], bin_width)
         in_monitor = body_group == monitor
         if monitor and in_monitor.any():
@@ -419,4 +465,5 @@ def analyse_results(path, options=None, label=None):
         friction_average=average, friction_stats=stats, snapshot_time=float(snap_time),
         grain_size=mean_size, profile=profile, band=band, upper_vx=upper_vx,
         velocity_jump=upper_vx - band.vx_max, detached_fraction=detached, n_degradable=n_deg,
-        position=position, velocity=velocity, free=free, lx=sample.lx, notes=notes)
+        position=position, velocity=velocity, free=free, lx=sample.lx, overlap_max=overlap,
+        overlap_where=overlap_where, notes=notes)

@@ -12,7 +12,7 @@ import os
 import tomllib
 from dataclasses import asdict, dataclass
 
-from comparisons.analysis import profile_distance
+from comparisons.analysis import OVERLAP_LIMIT, profile_distance
 
 # Figures whose difference the comparison reports (summary.json keys of each file).
 DIFFERENCE_KEYS = ("friction_steady_mean", "friction_steady_std", "steady_from",
@@ -148,6 +148,10 @@ def warnings_for(analyses):
     for a in analyses:
         if not a.completed:
             out.append(f"incomplete run: {a.path} stopped early (completed = false)")
+        if a.overlap_max > OVERLAP_LIMIT:
+            out.append(f"penalty regime: grains of {a.path} overlap by up to {a.overlap_max:.1%} of a grain "
+                       f"(limit {OVERLAP_LIMIT:.0%}); a rigid-contact engine is not expected to match it: "
+                       "stiffen the penalty (yade.young) or lower the load")
     return out
 
 

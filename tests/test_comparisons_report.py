@@ -109,7 +109,9 @@ def test_report_of_two_identical_files_has_zero_differences(files, tmp_path, cap
     c = summary["comparison"]
     for key in CONTRACT_KEYS + ("profile_distance",):
         assert c[key] == 0.0, key
-    assert c["verdict"] == "agree" and c["warnings"] == []
+    # the fixture's displaced grains overlap their neighbours: that is the only warning
+    assert c["verdict"] == "agree"
+    assert c["warnings"] and all(w.startswith("penalty regime") for w in c["warnings"])
     for name in ("index.html", "summary.csv", "comparison.csv", "friction_history.png",
                  "velocity_profile.png", "side_view.png", "friction_overlay.png"):
         assert (out / name).stat().st_size > 0, name
@@ -129,7 +131,8 @@ def test_different_scenes_and_samples_are_flagged(files, tmp_path):
     warnings = " | ".join(summary["comparison"]["warnings"])
     assert "different scenes" in warnings and "groups.upper.force_z" in warnings
     assert "different samples" in warnings and "other.h5" in warnings
-    assert "yade." not in warnings          # engine blocks are not the scene
+    scene_warning = next(w for w in summary["comparison"]["warnings"] if w.startswith("different scenes"))
+    assert "yade." not in scene_warning     # engine blocks are not the scene
     assert summary["comparison"]["friction_steady_mean"] == pytest.approx(0.15, abs=0.01)
     assert summary["comparison"]["verdict"] == "disagree"
     assert os.path.exists(root / "a.h5")
@@ -174,3 +177,18 @@ def test_grains_at_rest_have_no_band_but_a_full_velocity_jump(files, tmp_path):
     a = analysis.analyse_results(r)
     assert a.band.vx_max == 0.0 and math.isnan(a.band.thickness)
     assert a.velocity_jump == pytest.approx(1.0)
+
+
+def test_overlap_at_snapshot_is_the_depth_of_a_grain_pushed_into_its_neighbour(tmp_path):
+    sample = str(tmp_path / "sample.h5")
+    groups = synthetic.make_sample(sample, nx=3, ny=3, layers=4, size=SIZE)
+    degradable = np.flatnonzero(groups == 1)
+    # one grain pushed 0.3 of its size down into the cube under it; the lattice touches at zero
+    # depth everywhere else, and lateral neighbours meet over 0 depth too
+    pushed = int(degradable[-1])
+    plain = synthetic.write_results(str(tmp_path / "plain.h5"), sample)
+    deep = synthetic.write_results(str(tmp_path / "deep.h5"), sample, displaced={pushed: [0.0, 0.0, -0.3 * SIZE]})
+    assert analysis.analyse_results(plain).overlap_max == pytest.approx(0.0, abs=1e-12)
+    a = analysis.analyse_results(deep)
+    assert a.overlap_max == pytest.approx(0.3, rel=1e-9)
+    assert any("overlap by up to 30.0%" in n for n in a.notes)

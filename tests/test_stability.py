@@ -174,3 +174,15 @@ def test_analysis_reports_an_unreadable_result_as_a_failure(tmp_path):
     case = H.stack(tmp_path, 2)
     row = S.analyse(case, "yade", str(tmp_path / "missing.h5"), 1, 1.0, "RuntimeError: boom", 10.0)
     assert row["status"] == "FAIL" and "exit 1: RuntimeError: boom" in row["cause"]
+
+
+@pytest.mark.parametrize("offset", [(0.0, 0.0, 0.0), (2.0, 0.0, 0.0), (0.0, -2.0, 0.0)])
+def test_box_pairs_equal_all_pairs_brute_force(offset):
+    rng = np.random.default_rng(7)
+    lo = rng.uniform(0.0, 3.0, (300, 3))
+    hi = lo + rng.uniform(0.05, 0.6, (300, 3))
+    offset = np.array(offset)
+    found = set(S.box_pairs(lo, hi, offset))
+    brute = {(i, j) for i in range(300) for j in range(i + 1, 300)
+             if np.all(lo[i] <= hi[j] + offset) and np.all(lo[j] + offset <= hi[i])}
+    assert found == brute and len(brute) > 50
