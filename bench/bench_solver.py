@@ -1,6 +1,7 @@
 """Time per step of the NSCD engine and its split, on the shear test of generated samples.
 
     .venv/bin/python bench/bench_solver.py [--quick] [--large-size 200e-6] [--workdir DIR]
+                                           [--nscd KEY=VALUE ...]
 
 Generates (tribogen) the small default sample (configs/samples/default.toml, ~190 grains) and a
 larger one (the same config with lx = ly = ``--large-size``, ~2,000 grains at 200 um), builds
@@ -49,10 +50,11 @@ def generate(config_path, workdir, name, size=None):
     return out
 
 
-def shear_scene(sample_path, workdir, name):
+def shear_scene(sample_path, workdir, name, nscd=None):
     scene = tomllib.loads((ROOT / "configs" / "scenes" / "default_shear.toml").read_text())
     sample = formats.read_sample(sample_path)
     scene["sample"]["path"] = str(sample_path)
+    scene.setdefault("nscd", {}).update(nscd or {})
     scene["groups"]["upper"]["force_z"] = [[0.0, 0.0], [5e-6, -PRESSURE * sample.lx * sample.ly]]
     path = Path(workdir) / f"{name}_shear.toml"
     path.write_text(formats.dump_toml(scene))
@@ -129,16 +131,22 @@ def main(argv=None):
     parser.add_argument("--quick", action="store_true", help="fewer steps, small sample only")
     parser.add_argument("--large-size", type=float, default=200e-6, help="lx = ly of the large sample, m")
     parser.add_argument("--workdir", default=None, help="where samples go (default: a temp dir)")
+    parser.add_argument("--nscd", action="append", default=[], metavar="KEY=TOML_VALUE",
+                        help="override a [nscd] key of the shear scene (repeatable), e.g. quad_check=false")
     args = parser.parse_args(argv)
+    nscd = {}
+    for item in args.nscd:
+        key, _, value = item.partition("=")
+        nscd[key] = tomllib.loads(f"v = {value}")["v"]
     workdir = args.workdir or tempfile.mkdtemp(prefix="bench_solver_")
     os.makedirs(workdir, exist_ok=True)
     print(f"bench_solver: {time.strftime('%Y-%m-%d %H:%M:%S')}, samples in {workdir}")
     small = generate(ROOT / "configs" / "samples" / "default.toml", workdir, "default")
-    bench_one("small default sample", shear_scene(small, workdir, "default"),
+    bench_one("small default sample", shear_scene(small, workdir, "default", nscd),
               warmup=200 if args.quick else 600, steps=50 if args.quick else 200)
     if not args.quick:
         large = generate(ROOT / "configs" / "samples" / "default.toml", workdir, "large", args.large_size)
-        bench_one("large sample", shear_scene(large, workdir, "large"), warmup=300, steps=50)
+        bench_one("large sample", shear_scene(large, workdir, "large", nscd), warmup=300, steps=50)
 
 
 if __name__ == "__main__":

@@ -11,6 +11,7 @@ Moreau (1994), Jean (1999), as LMGC90 runs it for rigid bodies. One step from t 
 4. warm start      each point takes the impulse of the nearest point of the same pair last step;
 5. solve           nonlinear Gauss-Seidel (``solver.nlgs.solve_nlgs``) on
                    u^+ = H^T v^+ + w,  v^+ = v_free + M^-1 H r, Signorini-Coulomb-cohesion;
+                   a 'quad' stop is confirmed on the natural-map error (``Engine.solve``);
 6. update          x += h v_theta, q <- exp(h omega_theta / 2) q, v_theta = (1 - theta) v^- +
                    theta v^+.
 
@@ -37,7 +38,7 @@ from solver import narrowphase
 from solver.broadphase import VerletList
 from solver.jit import jit
 from solver.model import DOF_BLOCKED, DOF_DYNAMIC, DOF_IMPOSED
-from solver.nlgs import solve_nlgs
+from solver.nlgs import natural_map_error, solve_nlgs
 from solver.state import pose, posed_geometry, quaternion_multiply, rotation_matrix
 from tribogen.formats import table_value
 
@@ -48,6 +49,8 @@ COHESION_GAP = 1e-4
 # sample's local problems are exactly zero instead of noise the relative NLGS norm cannot settle.
 ROUND_OFF_GAP = 1e-10
 NORM_KINDS = {"quad": 0, "natural": 1}
+QUAD, NATURAL = NORM_KINDS["quad"], NORM_KINDS["natural"]
+ORDERINGS = {"forward": 0, "symmetric": 1, "shuffled": 2, "backward": 3}
 # Below this many candidate pairs the narrow phase runs serially: a parallel region costs a
 # thread wake-up per step, which small scenes (and loaded machines) do not repay.
 PARALLEL_PAIRS = 512
@@ -333,6 +336,10 @@ class Engine:
         self.max_sweeps = int(nscd["max_iterations"])
         self.relaxation = float(nscd["relaxation"])
         self.norm_kind = NORM_KINDS[nscd["norm"]]
+        self.quad_check = bool(nscd["quad_check"]) and self.norm_kind == QUAD
+        self.ordering = ORDERINGS[nscd["ordering"]]
+        self.acceleration = int(bool(nscd["acceleration"]))
+        self.check_every = int(nscd["check_every"])
         smallest = float(model.shape_size.min())
         self.alert = float(nscd["alert_distance"]) or 0.05 * smallest
         self.step_alert = self.alert
@@ -483,13 +490,35 @@ class Engine:
         warm_start(n, self.contact_pair, self.contact_point, start, self.prev_point, self.prev_r,
                    self.step_alert + 0.1 * float(m.shape_size.min()), self.r)
 
-    def solve(self, v_free):
-        """Step 5: NLGS; v_free becomes v^+ in place. Returns (sweeps, error)."""
+    def solve(self, v_free, seed=0):
+        """Step 5: NLGS; v_free becomes v^+ in place. Returns (sweeps, error). ``seed`` seeds
+        the shuffled ordering (the step number: a new permutation each step, the same on resume).
+
+        With ``quad_check`` a stop on LMGC90's 'quad' norm (relative change of r in one sweep)
+        is accepted only if the natural-map error meets the same tolerance: on an
+        ill-conditioned problem (a heavy body on light ones) Gauss-Seidel contracts by 1 - 1e-4
+        per sweep, so a small change does not mean a small error (a 1:1000 stack stopped at 3%
+        off its weight); the sweeps then go on, on the natural-map error, within the same
+        ``max_iterations``. The error returned is then the natural-map one."""
         n = self.n_contact
-        return solve_nlgs(self.solver_a[:n], self.solver_b[:n], self.Ha[:n], self.Hb[:n],
-                          self.inv_mass, v_free, self.w[:n], self.mu[:n], self.cohesion[:n],
-                          self.r[:n], self.tolerance, self.max_sweeps, self.relaxation,
-                          self.norm_kind, 0, 1, 0)   # explicit defaults: numba's fast dispatch
+        problem = (self.solver_a[:n], self.solver_b[:n], self.Ha[:n], self.Hb[:n])
+        law = (self.w[:n], self.mu[:n], self.cohesion[:n], self.r[:n])
+        v_start = v_free.copy() if self.quad_check else None
+        sweeps, error = self._sweeps(problem, v_free, law, self.max_sweeps, self.norm_kind, seed)
+        if self.quad_check and n and sweeps < self.max_sweeps:
+            error = natural_map_error(*problem, v_free, *law, self.inv_mass)
+            if error > self.tolerance:
+                v_free[:] = v_start             # the kernel adds the warm start (r) itself
+                more, error = self._sweeps(problem, v_free, law, self.max_sweeps - sweeps, NATURAL,
+                                           seed)
+                sweeps += more
+        return sweeps, error
+
+    def _sweeps(self, problem, v, law, max_sweeps, norm_kind, seed):
+        w, mu, cohesion, r = law
+        return solve_nlgs(*problem, self.inv_mass, v, w, mu, cohesion, r, self.tolerance,
+                          max_sweeps, self.relaxation, norm_kind, self.ordering, self.check_every,
+                          seed, True, self.acceleration)
 
     def step(self, state):
         """Advance ``state`` by one step h in place; returns a :class:`StepInfo`."""
@@ -506,7 +535,7 @@ class Engine:
         t2 = clock()
         if self.cohesion_force > 0.0:
             info.bonded = int(np.count_nonzero(self.cohesion[:self.n_contact]))
-        info.sweeps, info.error = self.solve(v)
+        info.sweeps, info.error = self.solve(v, state.step)
         t3 = clock()
         n = self.n_contact
         integrate(state.position, state.quaternion, self.v_begin, v, m.body_fixed, self.h, self.theta)

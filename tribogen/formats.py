@@ -395,6 +395,14 @@ SCENE_SPEC = {
         "max_iterations": _Spec(1000, _int_pos, "NLGS sweeps per step"),
         "norm": _Spec("quad", _choice("quad", "maxm", "natural"), "NLGS convergence measure"),
         "relaxation": _Spec(1.0, lambda v: None if _num(v) and 0 < v <= 2 else "must be in (0, 2]"),
+        "quad_check": _Spec(True, _boolean, "a 'quad' stop must also meet the tolerance in the natural-map "
+                            "error (else the sweeps go on with it): 'quad' alone stops early on "
+                            "ill-conditioned problems (mass ratios)"),
+        "ordering": _Spec("forward", _choice("forward", "symmetric", "shuffled", "backward"),
+                          "NLGS contact order per sweep"),
+        "acceleration": _Spec(False, _boolean, "nonsmooth conjugate-gradient momentum between NLGS sweeps"),
+        "check_every": _Spec(0, lambda v: None if isinstance(v, int) and not isinstance(v, bool) and v >= 0
+                             else "must be an integer >= 0", "sweeps between natural-map checks; 0 = adaptive"),
         "alert_distance": _Spec(0.0, _nonneg, "m; 0 = 5% of the smallest grain size"),
         "verlet_margin": _Spec(0.0, _nonneg, "m; 0 = 20% of the smallest grain size"),
         "checkpoint_interval": _Spec(60.0, _pos, "wall-clock s between checkpoints"),
