@@ -498,7 +498,8 @@ class Engine:
         is accepted only if the natural-map error meets the same tolerance: on an
         ill-conditioned problem (a heavy body on light ones) Gauss-Seidel contracts by 1 - 1e-4
         per sweep, so a small change does not mean a small error (a 1:1000 stack stopped at 3%
-        off its weight); the sweeps then go on, on the natural-map error, within the same
+        off its weight); the sweeps then go on, on the natural-map error and with momentum
+        acceleration (about 10 times fewer sweeps on such stacks), within the same
         ``max_iterations``. The error returned is then the natural-map one."""
         n = self.n_contact
         problem = (self.solver_a[:n], self.solver_b[:n], self.Ha[:n], self.Hb[:n])
@@ -510,15 +511,15 @@ class Engine:
             if error > self.tolerance:
                 v_free[:] = v_start             # the kernel adds the warm start (r) itself
                 more, error = self._sweeps(problem, v_free, law, self.max_sweeps - sweeps, NATURAL,
-                                           seed)
+                                           seed, 1)
                 sweeps += more
         return sweeps, error
 
-    def _sweeps(self, problem, v, law, max_sweeps, norm_kind, seed):
+    def _sweeps(self, problem, v, law, max_sweeps, norm_kind, seed, acceleration=-1):
         w, mu, cohesion, r = law
         return solve_nlgs(*problem, self.inv_mass, v, w, mu, cohesion, r, self.tolerance,
                           max_sweeps, self.relaxation, norm_kind, self.ordering, self.check_every,
-                          seed, True, self.acceleration)
+                          seed, True, self.acceleration if acceleration < 0 else acceleration)
 
     def step(self, state):
         """Advance ``state`` by one step h in place; returns a :class:`StepInfo`."""

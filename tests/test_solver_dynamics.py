@@ -91,8 +91,8 @@ def test_tilted_gravity_sticks_below_the_friction_angle_and_slides_above(tmp_pat
 
 @pytest.mark.parametrize("nscd,lateral", [({"tolerance": 1e-10, "max_iterations": 20000}, 1e-6), ({}, 1e-2)])
 def test_resting_stack_of_ten_cubes_stays_and_floor_carries_its_weight(tmp_path, nscd, lateral):
-    # tight tolerance, and the defaults ('quad' 1e-4 confirmed by the natural-map error; 'quad'
-    # alone leaves the reaction 1.2e-3 off); ``lateral``: the horizontal reaction allowed, as a
+    # tight tolerance, and the defaults ('quad' 1e-4 confirmed by the natural-map error: 2e-4;
+    # 'quad' alone leaves the reaction 1.2e-3 off); ``lateral``: the horizontal reaction allowed, as a
     # fraction of the weight (tangential impulses converge to the NLGS tolerance only)
     stack = [(synthetic.box_vertices([0, 0, CUBE * (k + 0.5)], HALF), "stack") for k in range(10)]
     engine, state, model = make_engine(
@@ -114,12 +114,11 @@ def test_resting_stack_of_ten_cubes_stays_and_floor_carries_its_weight(tmp_path,
 @pytest.mark.parametrize("quad_check", [True, False])
 def test_heavy_cube_on_light_ones_floor_carries_the_weight(tmp_path, quad_check):
     # mass ratio 1:1000 (comparisons.hard_cases 'mass_ratio_1_1000'): three light cubes under
-    # one 1000 times denser; 'quad' 1e-4, 1000 sweeps, momentum acceleration. Gauss-Seidel
-    # contracts by ~1 - 3e-4 per sweep here (plain, 1-D estimate), so a small relative change
-    # is no proof of convergence: with the natural-map check (nscd.quad_check, default) the
-    # reaction settles on the weight within 1e-3 and the stack stays still; 'quad' alone stops
-    # early and leaves it off by more than 1%. (Without acceleration the 1000-sweep cap is hit
-    # every step: 3e-3 off, and the step's error says so.)
+    # one 1000 times denser; default NLGS settings ('quad' 1e-4, 1000 sweeps). Gauss-Seidel
+    # contracts by ~1 - 3e-4 per sweep here (1-D estimate), so a small relative change is no
+    # proof of convergence: with the natural-map check (nscd.quad_check, default; it goes on
+    # with momentum acceleration) the reaction settles on the weight within 1e-3 and the stack
+    # stays still; 'quad' alone stops early and leaves it off by more than 1%.
     side, density = 0.01, 7800.0
     stack = [(synthetic.box_vertices([0, 0, side * (k + 0.5)], [side / 2] * 3), "light") for k in range(3)]
     stack.append((synthetic.box_vertices([0, 0, 3.5 * side], [side / 2] * 3), "heavy"))
@@ -128,7 +127,7 @@ def test_heavy_cube_on_light_ones_floor_carries_the_weight(tmp_path, quad_check)
         {"floor": {"motion": "fixed"}, "light": {"motion": "free"},
          "heavy": {"motion": "free", "density": 1000 * density}},
         {"gravity": [0, 0, -G], "friction": 0.3, "density": density},
-        nscd={"time_step": 1e-4, "acceleration": True, "quad_check": quad_check}, monitor="floor")
+        nscd={"time_step": 1e-4, "quad_check": quad_check}, monitor="floor")
     weight = 1003 * density * side ** 3 * G
     start = state.position.copy()
     reactions = []
