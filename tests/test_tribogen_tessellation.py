@@ -1,6 +1,7 @@
 """Tessellation, cut, interface, lateral faces, upper body and cleaning, checked independently
 (scipy/trimesh hulls and point sampling) on small samples."""
 import copy
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -203,13 +204,59 @@ def test_entangled_interface_interlocks_one_layer(samples):
     assert z[g == 1].min() > -H - 1.5 * D and z[g == 0].max() < -H + 1.5 * D
 
 
-def test_upper_body_is_at_least_gap_above_the_lower_surface(samples):
-    data = samples["periodic"]
-    top = Surface(*data["surfaces"]["lower_top"])
-    g = np.repeat(data["group"], np.diff(data["vertex_offset"]))
-    v = data["vertices"][g == 2]
-    assert np.min(v[:, 2] - top(v[:, 0], v[:, 1])) >= 1e-6 * (1 - 1e-9)
+def vertical_extent(data, select, xy, tolerance=1e-9 * D):
+    """(lowest, highest) z of the selected bodies (periodic images included) on the vertical
+    lines through ``xy`` (n, 2): +inf / -inf where no body meets the line. From each body's hull
+    planes n.p + c <= 0 (scipy's Qhull), independent of the generator's faces."""
+    lx, ly = data["lx"], data["ly"]
+    low, high = np.full(len(xy), np.inf), np.full(len(xy), -np.inf)
+    for i in np.flatnonzero(select):
+        pts = bodies(data)[i]
+        eq = ConvexHull(pts).equations
+        n, c = eq[:, :3], eq[:, 3]
+        up, down = n[:, 2] > 1e-12, n[:, 2] < -1e-12
+        flat = ~(up | down)
+        for sx in (-lx, 0, lx):
+            for sy in (-ly, 0, ly):
+                q = xy - [sx, sy]
+                near = np.flatnonzero(np.all((q >= pts.min(axis=0)[:2] - tolerance)
+                                             & (q <= pts.max(axis=0)[:2] + tolerance), axis=1))
+                if len(near) == 0:
+                    continue
+                r = -(c + q[near] @ n[:, :2].T)                      # n_z z <= r on the line
+                z_hi = np.min(np.where(up, r / np.where(up, n[:, 2], 1.0), np.inf), axis=1)
+                z_lo = np.max(np.where(down, r / np.where(down, n[:, 2], 1.0), -np.inf), axis=1)
+                inside = (z_lo <= z_hi + tolerance) & np.all(~flat | (r >= -tolerance), axis=1)
+                hit = near[inside]
+                low[hit] = np.minimum(low[hit], z_lo[inside])
+                high[hit] = np.maximum(high[hit], z_hi[inside])
+    return low, high
+
+
+def tiny_sample():
+    from tribogen.formats import load_toml
+
+    path = Path(__file__).parents[1] / "configs/samples/tiny.toml"
+    return generate(resolve_config(load_toml(path), str(path))), load_toml(path)["upper"]["gap"]
+
+
+@pytest.mark.parametrize("name", ["periodic", "tiny"])
+def test_upper_body_is_gap_above_the_lower_body_at_their_closest(samples, name):
+    """upper.gap is the vertical clearance between the bodies where they are closest: nowhere
+    less (random vertical lines), and exactly that where the generator says they are closest."""
+    data, gap = (samples[name], CONFIGS[name]["upper"]["gap"]) if name in samples else tiny_sample()
+    rng = np.random.default_rng(5)
+    xy = np.concatenate([rng.uniform([0, 0], [data["lx"], data["ly"]], (3000, 2)),
+                         [[data["attrs"]["upper_closest_x"], data["attrs"]["upper_closest_y"]]]])
+    _, lower_top = vertical_extent(data, lower(data), xy)
+    upper_bottom, _ = vertical_extent(data, data["group"] == 2, xy)
+    clearance = upper_bottom - lower_top
+    assert np.all(np.isfinite(clearance))                 # both bodies cover the whole domain
+    assert clearance.min() >= gap - 1e-9 * D
+    assert clearance[-1] == pytest.approx(gap, abs=1e-9 * D)
+    # the upper body's own rough surface is recorded where it was placed
     bottom = Surface(*data["surfaces"]["upper_bottom"])
+    v = data["vertices"][np.repeat(data["group"] == 2, np.diff(data["vertex_offset"]))]
     assert np.min(v[:, 2] - bottom(v[:, 0], v[:, 1])) > -1e-9 * D
 
 
@@ -307,7 +354,7 @@ def test_a_block_tessellated_in_two_slabs_gives_the_same_cells(monkeypatch):
     whole = generate(cfg)
     monkeypatch.setattr(sample_module, "SLAB_SEEDS", 0)
     split = generate(copy.deepcopy(cfg))
-    assert split["attrs"] == whole["attrs"]
+    assert split["attrs"] == pytest.approx(whole["attrs"], rel=1e-12)
 
     def by_centroid(data):
         order = np.lexsort(np.round(data["centroid"] / (1e-6 * D)).T[::-1])

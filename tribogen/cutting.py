@@ -268,22 +268,3 @@ def hull_cells(vertices, member, member_start, cells, scale):
     boundary = rows[counts == 1]
     return Hulls(cell=ok, vertex_cell=vcell, vertex=vids, volume=vol, centroid=centroid,
                  edge=boundary[:, 1:], edge_face=boundary[:, 0], face_cell=tcell[first])
-
-
-def cap_samples(cells, samples=4):
-    """Points (n, 3) sampled on every face of the cut cells: on the triangles joining each face
-    edge to the face's first vertex, ``samples`` steps per direction."""
-    on_cut = cells.cut[cells.face_cell[cells.edge_face]]
-    if not on_cut.any():
-        return np.zeros((0, 3))
-    e, f = cells.edge[on_cut], cells.edge_face[on_cut]
-    order = np.argsort(f, kind="stable")
-    e, f = e[order], f[order]
-    first = np.searchsorted(f, f)
-    a, b, c = cells.vertices[e[first, 0]], cells.vertices[e[:, 0]], cells.vertices[e[:, 1]]
-    out = []
-    for i in range(samples + 1):
-        for j in range(samples + 1 - i):
-            u, v = i / samples, j / samples
-            out.append(a + u * (b - a) + v * (c - a))
-    return np.concatenate(out)

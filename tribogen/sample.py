@@ -23,7 +23,8 @@ import numpy as np
 from . import __version__
 from .cleaning import clean_cells
 from .config import config_for_record, typical_distance
-from .cutting import Cells, cap_samples, concat_cells, cut_cells
+from .clearance import largest_overlap
+from .cutting import Cells, concat_cells, cut_cells
 from .formats import FormatError, dump_toml, write_sample
 from .surfaces import Surface, make_surface
 from .tessellation import BlockSpec, block_seeds, ghosts_suffice, slab, voronoi_cells, with_ghosts
@@ -35,6 +36,8 @@ VERTEX_MERGE = 1e-9
 MAX_BAND = 20.0
 # blocks go to two worker processes from this many seeds on (below, forking costs more than it saves)
 PARALLEL_SEEDS = 20000
+# faces of the two bodies are paired on a grid of this fraction of d (any size is exact; this one is quick)
+CLEARANCE_BIN = 0.5
 # a block of this many own seeds or more is tessellated in two slabs (see slab_ranges)
 SLAB_SEEDS = 15000
 
@@ -154,43 +157,6 @@ def lift(cells, dz):
                  centroid=cells.centroid + shift, group=cells.group, cut=cells.cut)
 
 
-def upper_offset(lower_top, upper_bottom, gap):
-    """Height z0 of the upper surface's mean so that min over (x, y) of (z0 + U - S) = gap.
-
-    Evaluated at the nodes of both grids (exact when they are the same grid).
-    """
-    def nodes(s):
-        nx, ny = s.heights.shape
-        x, y = np.meshgrid(np.arange(nx) * s.lx / nx, np.arange(ny) * s.ly / ny, indexing="ij")
-        return x.ravel(), y.ravel()
-
-    worst = -np.inf
-    for s in (lower_top, upper_bottom):
-        x, y = nodes(s)
-        worst = max(worst, float(np.max(lower_top(x, y) - upper_bottom(x, y))))
-    return gap + worst
-
-
-def body_clearance_offset(lower, upper_at_zero, lx, ly, d, gap, bins_per_grain=5):
-    """Offset z0 putting the upper body ``gap`` above the lower one where their cut faces face
-    each other: the highest lower cap point and the lowest upper cap point (upper placed at
-    z0 = 0) are binned on a periodic grid of d / ``bins_per_grain``, and z0 = gap + the largest
-    difference over the bins both reach."""
-    nx, ny = max(1, int(np.ceil(lx * bins_per_grain / d))), max(1, int(np.ceil(ly * bins_per_grain / d)))
-
-    def binned(points, reduce_max):
-        ix = np.mod(np.floor(points[:, 0] / lx * nx).astype(np.int64), nx)
-        iy = np.mod(np.floor(points[:, 1] / ly * ny).astype(np.int64), ny)
-        grid = np.full(nx * ny, -np.inf if reduce_max else np.inf)
-        (np.maximum if reduce_max else np.minimum).at(grid, ix * ny + iy, points[:, 2])
-        return grid
-
-    low = binned(cap_samples(lower), True)
-    up = binned(cap_samples(upper_at_zero), False)
-    both = np.isfinite(low) & np.isfinite(up)
-    return gap + float(np.max(low[both] - up[both])) if both.any() else -np.inf
-
-
 def generate(cfg, base_dir=".", path="<config>", progress=False, stats=None):
     """Generate a sample from a resolved config (:func:`tribogen.config.resolve_config`).
 
@@ -274,11 +240,11 @@ def generate(cfg, base_dir=".", path="<config>", progress=False, stats=None):
 
     offset = None
     if upper_surface is not None:
-        # convex caps bridge the valleys of both surfaces: keep the gap between the bodies too
-        on_surfaces = upper_offset(top, upper_surface, cfg["upper"]["gap"])
-        on_bodies = body_clearance_offset(cleaned[0], cleaned[1], lx, ly, d, cfg["upper"]["gap"])
-        offset = max(on_surfaces, on_bodies)
-        bridging = offset - on_surfaces
+        # the gap is between the bodies (their convex caps bridge the valleys of the surfaces)
+        overlap, closest = largest_overlap(cleaned[0], cleaned[1], periods, CLEARANCE_BIN * d)
+        if not np.isfinite(overlap):
+            raise FormatError(path, "upper", "the upper body does not face the lower one")
+        offset = cfg["upper"]["gap"] + overlap
         cleaned[1] = lift(cleaned[1], offset)
         surfaces["upper_bottom"] = (upper_surface.heights + offset, lx, ly)
 
@@ -289,7 +255,9 @@ def generate(cfg, base_dir=".", path="<config>", progress=False, stats=None):
     attrs.update(grain_size=d, n_body_lower=int(np.sum(arrays["group"] != GROUPS["upper"])))
     if offset is not None:
         attrs["upper_offset"] = float(offset)
-        attrs["upper_bridging"] = float(bridging)
+        # where the bodies are closest (the gap is exact there)
+        attrs["upper_closest_x"], attrs["upper_closest_y"] = (float(np.mod(closest[0], lx)),
+                                                              float(np.mod(closest[1], ly)))
     _log(progress, f"{len(arrays['volume'])} bodies in {time.perf_counter() - t_start:.2f} s")
     return dict(arrays, groups=groups, lx=lx, ly=ly, periodic_x=periodic[0], periodic_y=periodic[1],
                 surfaces=surfaces, seed=cfg["seed"], generator_version=__version__,
