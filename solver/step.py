@@ -496,7 +496,7 @@ class Engine:
 
         With ``quad_check`` a stop on LMGC90's 'quad' norm (relative change of r in one sweep)
         is accepted only if the natural-map error meets the same tolerance: on an
-        ill-conditioned problem (a heavy body on light ones) Gauss-Seidel contracts by 1 - 1e-4
+        ill-conditioned problem (a heavy body on light ones) Gauss-Seidel contracts by 1 - 3e-4
         per sweep, so a small change does not mean a small error (a 1:1000 stack stopped at 3%
         off its weight); the sweeps then go on, on the natural-map error and with momentum
         acceleration (about 10 times fewer sweeps on such stacks), within the same
