@@ -259,3 +259,22 @@ def test_applied_torque_on_a_partly_blocked_rigid_body(tmp_path):
         engine.step(state)
     assert state.velocity[0, 5] == pytest.approx(torque * 10 * engine.h / izz, rel=1e-9)
     assert np.all(state.velocity[0, :5] == 0.0)
+
+
+def test_warm_start_carries_impulses_across_steps_and_a_verlet_rebuild(tmp_path):
+    # two cubes stacked and one alone, resting: once settled, last step's impulses are the
+    # solution of this step, so NLGS needs a sweep or two where a cold start needs ~150;
+    # a rebuild of the Verlet list (new pair numbering) must not lose them
+    cubes = [(synthetic.box_vertices(c, HALF), "b") for c in ([0.3, 0, CUBE / 2], [0, 0, CUBE / 2],
+                                                              [0, 0, 1.5 * CUBE])]
+    engine, state, model = make_engine(
+        tmp_path, [floor()] + cubes, {"floor": {"motion": "fixed"}, "b": {"motion": "free"}},
+        {"gravity": [0, 0, -G], "friction": 0.5},
+        nscd={"time_step": 1e-3, "tolerance": 1e-10, "max_iterations": 20000})
+    cold = engine.step(state).sweeps
+    for _ in range(3):
+        engine.step(state)
+    engine.verlet.build(engine.geometry, engine.moving, engine.step_alert)
+    engine._renumber_previous()
+    sweeps = [engine.step(state).sweeps for _ in range(2)]
+    assert cold > 50 and max(sweeps) <= 3
