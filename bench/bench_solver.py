@@ -132,7 +132,7 @@ def main(argv=None):
     parser.add_argument("--large-size", type=float, default=200e-6, help="lx = ly of the large sample, m")
     parser.add_argument("--workdir", default=None, help="where samples go (default: a temp dir)")
     parser.add_argument("--nscd", action="append", default=[], metavar="KEY=TOML_VALUE",
-                        help="override a [nscd] key of the shear scene (repeatable), e.g. quad_check=false")
+                        help="override a [nscd] key of the shear scene (repeatable), e.g. natural_check=false")
     args = parser.parse_args(argv)
     nscd = {}
     for item in args.nscd:

@@ -11,7 +11,8 @@ Moreau (1994), Jean (1999), as LMGC90 runs it for rigid bodies. One step from t 
 4. warm start      each point takes the impulse of the nearest point of the same pair last step;
 5. solve           nonlinear Gauss-Seidel (``solver.nlgs.solve_nlgs``) on
                    u^+ = H^T v^+ + w,  v^+ = v_free + M^-1 H r, Signorini-Coulomb-cohesion;
-                   a 'quad' stop is confirmed on the natural-map error (``Engine.solve``);
+                   a 'quad' or 'maxm' stop is confirmed on the natural-map error
+                   (``Engine.solve``);
 6. update          x += h v_theta, q <- exp(h omega_theta / 2) q, v_theta = (1 - theta) v^- +
                    theta v^+.
 
@@ -48,8 +49,8 @@ COHESION_GAP = 1e-4
 # Voronoi faces come out at +-1e-15 of the size): taken as exactly zero, so that a resting
 # sample's local problems are exactly zero instead of noise the relative NLGS norm cannot settle.
 ROUND_OFF_GAP = 1e-10
-NORM_KINDS = {"quad": 0, "natural": 1}
-QUAD, NATURAL = NORM_KINDS["quad"], NORM_KINDS["natural"]
+NORM_KINDS = {"quad": 0, "natural": 1, "maxm": 2}     # solver.nlgs NORM_QUAD, _NATURAL, _MAXM
+NATURAL = NORM_KINDS["natural"]
 ORDERINGS = {"forward": 0, "symmetric": 1, "shuffled": 2, "backward": 3}
 # Below this many candidate pairs the narrow phase runs serially: a parallel region costs a
 # thread wake-up per step, which small scenes (and loaded machines) do not repay.
@@ -336,7 +337,7 @@ class Engine:
         self.max_sweeps = int(nscd["max_iterations"])
         self.relaxation = float(nscd["relaxation"])
         self.norm_kind = NORM_KINDS[nscd["norm"]]
-        self.quad_check = bool(nscd["quad_check"]) and self.norm_kind == QUAD
+        self.natural_check = bool(nscd["natural_check"]) and self.norm_kind != NATURAL
         self.ordering = ORDERINGS[nscd["ordering"]]
         self.acceleration = int(bool(nscd["acceleration"]))
         self.check_every = int(nscd["check_every"])
@@ -494,8 +495,8 @@ class Engine:
         """Step 5: NLGS; v_free becomes v^+ in place. Returns (sweeps, error). ``seed`` seeds
         the shuffled ordering (the step number: a new permutation each step, the same on resume).
 
-        With ``quad_check`` a stop on LMGC90's 'quad' norm (relative change of r in one sweep)
-        is accepted only if the natural-map error meets the same tolerance: on an
+        With ``natural_check`` a stop on LMGC90's 'quad' norm (relative change of r in one
+        sweep) or 'maxm' is accepted only if the natural-map error meets the same tolerance: on an
         ill-conditioned problem (a heavy body on light ones) Gauss-Seidel contracts by 1 - 3e-4
         per sweep, so a small change does not mean a small error (a 1:1000 stack stopped at 3%
         off its weight); the sweeps then go on, on the natural-map error and with momentum
@@ -504,9 +505,9 @@ class Engine:
         n = self.n_contact
         problem = (self.solver_a[:n], self.solver_b[:n], self.Ha[:n], self.Hb[:n])
         law = (self.w[:n], self.mu[:n], self.cohesion[:n], self.r[:n])
-        v_start = v_free.copy() if self.quad_check else None
+        v_start = v_free.copy() if self.natural_check else None
         sweeps, error = self._sweeps(problem, v_free, law, self.max_sweeps, self.norm_kind, seed)
-        if self.quad_check and n and sweeps < self.max_sweeps:
+        if self.natural_check and n and sweeps < self.max_sweeps:
             error = natural_map_error(*problem, v_free, *law, self.inv_mass)
             if error > self.tolerance:
                 v_free[:] = v_start             # the kernel adds the warm start (r) itself

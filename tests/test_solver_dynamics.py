@@ -111,12 +111,12 @@ def test_resting_stack_of_ten_cubes_stays_and_floor_carries_its_weight(tmp_path,
     assert np.abs(state.position - start).max() < lateral * CUBE
 
 
-@pytest.mark.parametrize("quad_check", [True, False])
-def test_heavy_cube_on_light_ones_floor_carries_the_weight(tmp_path, quad_check):
+@pytest.mark.parametrize("natural_check", [True, False])
+def test_heavy_cube_on_light_ones_floor_carries_the_weight(tmp_path, natural_check):
     # mass ratio 1:1000 (comparisons.hard_cases 'mass_ratio_1_1000'): three light cubes under
     # one 1000 times denser; default NLGS settings ('quad' 1e-4, 1000 sweeps). Gauss-Seidel
     # contracts by ~1 - 3e-4 per sweep here (1-D estimate), so a small relative change is no
-    # proof of convergence: with the natural-map check (nscd.quad_check, default; it goes on
+    # proof of convergence: with the natural-map check (nscd.natural_check, default; it goes on
     # with momentum acceleration) the reaction settles on the weight within 1e-3 and the stack
     # stays still; 'quad' alone stops early and leaves it off by more than 1%.
     side, density = 0.01, 7800.0
@@ -127,7 +127,7 @@ def test_heavy_cube_on_light_ones_floor_carries_the_weight(tmp_path, quad_check)
         {"floor": {"motion": "fixed"}, "light": {"motion": "free"},
          "heavy": {"motion": "free", "density": 1000 * density}},
         {"gravity": [0, 0, -G], "friction": 0.3, "density": density},
-        nscd={"time_step": 1e-4, "quad_check": quad_check}, monitor="floor")
+        nscd={"time_step": 1e-4, "natural_check": natural_check}, monitor="floor")
     weight = 1003 * density * side ** 3 * G
     start = state.position.copy()
     reactions = []
@@ -136,7 +136,7 @@ def test_heavy_cube_on_light_ones_floor_carries_the_weight(tmp_path, quad_check)
         engine.step(state)
         reactions.append(-engine.monitor_impulse[2] / engine.h)
     off = np.abs(np.array(reactions[100:]) / weight - 1.0).max()
-    if quad_check:
+    if natural_check:
         assert off < 1e-3
         assert np.abs(state.position - start).max() < 1e-4 * side
     else:

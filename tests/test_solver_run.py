@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from solver import synthetic
-from solver.run import checkpoint_path, main, run
+from solver.run import check_engine_keys, checkpoint_path, main, run
 from tribogen import formats
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -124,10 +124,15 @@ def test_bad_scene_value_is_one_line_naming_file_and_key(tmp_path, capsys, edit,
     assert not os.listdir(tmp_path) or not any(p.name.startswith(("r.h5", ".r.h5")) for p in tmp_path.iterdir())
 
 
-def test_norm_the_engine_lacks_and_missing_sample_are_refused(tmp_path, capsys):
-    scene = block_scene(tmp_path, norm="maxm")
-    assert main([str(scene), "-o", str(tmp_path / "r.h5")]) == 2
-    assert "nscd.norm" in capsys.readouterr().err
+def test_every_norm_of_the_scene_spec_runs_and_missing_sample_is_refused(tmp_path, capsys):
+    # every choice formats accepts for nscd.norm is one the engine honours (else run.py refuses
+    # it by name: check_engine_keys)
+    for norm in ("quad", "maxm", "natural"):
+        scene = block_scene(tmp_path, norm=norm)
+        assert main([str(scene), "-o", str(tmp_path / f"{norm}.h5")]) == 0
+        assert formats.read_results(tmp_path / f"{norm}.h5").attrs["completed"]
+    with pytest.raises(formats.FormatError, match="nscd.norm"):
+        check_engine_keys({"nscd": {"norm": "lp"}, "run": {"duration": 1.0}}, "s.toml")
     scene = block_scene(tmp_path)
     os.remove(tmp_path / "s.h5")
     assert main([str(scene), "-o", str(tmp_path / "r.h5")]) == 2

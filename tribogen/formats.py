@@ -395,9 +395,9 @@ SCENE_SPEC = {
         "max_iterations": _Spec(1000, _int_pos, "NLGS sweeps per step"),
         "norm": _Spec("quad", _choice("quad", "maxm", "natural"), "NLGS convergence measure"),
         "relaxation": _Spec(1.0, lambda v: None if _num(v) and 0 < v <= 2 else "must be in (0, 2]"),
-        "quad_check": _Spec(True, _boolean, "a 'quad' stop must also meet the tolerance in the natural-map "
-                            "error (else the sweeps go on with it): 'quad' alone stops early on "
-                            "ill-conditioned problems (mass ratios)"),
+        "natural_check": _Spec(True, _boolean, "a 'quad' or 'maxm' stop must also meet the tolerance in "
+                               "the natural-map error (else the sweeps go on with it): a small change "
+                               "alone stops early on ill-conditioned problems (mass ratios)"),
         "ordering": _Spec("forward", _choice("forward", "symmetric", "shuffled", "backward"),
                           "NLGS contact order per sweep"),
         "acceleration": _Spec(False, _boolean, "nonsmooth conjugate-gradient momentum between NLGS sweeps"),
@@ -420,6 +420,8 @@ SCENE_SPEC = {
                               "friction, torques and cohesion by the project's step or YADE's law"),
         "threads": _Spec(1, _int_pos, "OpenMP threads"),
         "verlet_factor": _Spec(0.1, _nonneg, "collider sweep distance, fraction of the smallest grain size"),
+        "length_unit": _Spec(0.0, _nonneg, "m per YADE length unit; 0 = the power of ten nearest the median "
+                             "grain size (YADE's polyhedra tolerances are absolute lengths made for size ~1)"),
     },
 }
 
