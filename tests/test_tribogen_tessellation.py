@@ -8,6 +8,7 @@ import pytest
 import trimesh
 from scipy.spatial import ConvexHull, cKDTree
 
+from tribogen.cleaning import NEEDLE_LIMIT, SHARP_EDGE_LIMIT
 from tribogen.config import resolve_config
 from tribogen.sample import generate
 from tribogen.surfaces import Surface
@@ -300,6 +301,42 @@ def test_cleaning_thresholds_hold_and_counts_are_recorded():
         edges = feature_edges(pts)
         length = np.linalg.norm(edges[:, 0] - edges[:, 1], axis=1)
         assert length.min() >= 0.5 * cleaning["min_edge"] * length.mean()
+    # corners under min_angle: only slivers, whose vertex is at least SHARP_EDGE_LIMIT mean edges
+    # from the two others and these NEEDLE_LIMIT from each other (closer, cleaning merges them)
+    sharp = []
+    for pts in bodies(data):
+        found, mean_edge = face_corners(pts)
+        sharp += [np.array(row[1:]) / mean_edge for row in found if row[0] < cleaning["min_angle"]]
+    assert len(sharp) == attrs["cleaning_sharp_angles_left"]
+    for to_o1, to_o2, between in sharp:
+        assert min(to_o1, to_o2) >= SHARP_EDGE_LIMIT and between >= NEEDLE_LIMIT
+
+
+def face_corners(pts):
+    """Corners of the faces of a convex polyhedron (coplanar hull facets merged, by trimesh):
+    rows (angle in degrees, |v o1|, |v o2|, |o1 o2|) in m, and the mean feature-edge length."""
+    mesh = trimesh.convex.convex_hull(pts / D)           # trimesh merges within 1e-8: units of d
+    groups = [list(f) for f in mesh.facets]
+    grouped = {i for g in groups for i in g}
+    groups += [[i] for i in range(len(mesh.faces)) if i not in grouped]
+    p = mesh.vertices * D
+    rows = []
+    for g in groups:
+        tri = mesh.faces[g]
+        e = np.sort(np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]]), axis=1)
+        edge, count = np.unique(e, axis=0, return_counts=True)
+        boundary = edge[count == 1]
+        for v in np.unique(boundary):
+            at = boundary[np.any(boundary == v, axis=1)]
+            if len(at) != 2:
+                continue
+            o1, o2 = (b if a == v else a for a, b in at)
+            u1, u2 = p[o1] - p[v], p[o2] - p[v]
+            cosine = u1 @ u2 / (np.linalg.norm(u1) * np.linalg.norm(u2))
+            rows.append((np.degrees(np.arccos(np.clip(cosine, -1, 1))), np.linalg.norm(u1), np.linalg.norm(u2),
+                         np.linalg.norm(p[o1] - p[o2])))
+    edges = feature_edges(pts)
+    return rows, np.linalg.norm(edges[:, 0] - edges[:, 1], axis=1).mean()
 
 
 @pytest.mark.parametrize("arrangement,faces", [("cubic", 6), ("hexagonal", 12)])

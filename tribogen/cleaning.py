@@ -5,12 +5,17 @@
   the longest to the shortest extent of the cell's vertices along the principal axes of their
   covariance (:func:`aspect_ratios`);
 - edges under ``min_edge`` times the mean edge length of their cell, and face corners under
-  ``min_angle`` degrees (the shorter edge of the corner), are collapsed: the edge's two vertices
-  merge into their midpoint *in every cell that has them*, so neighbouring cells stay conforming.
+  ``min_angle`` degrees (the closest two of the corner's three points, when close enough: see
+  :func:`violations`), are collapsed: the two vertices merge into their midpoint *in every cell
+  that has them*, so neighbouring cells stay conforming.
   Vertices are identified across cells by position, periodic images included
   (:func:`canonical_vertices`), and each cell touched is rebuilt as the hull of its moved
   vertices. Collapses repeat until no edge or angle is under its threshold (at most
   ``MAX_PASSES`` passes); a cell that a collapse flattens is removed.
+- a merge bends the faces around it, and the hulls of two neighbours then overlap in a thin lens
+  about as deep as the move: corners whose merge would move a vertex further (slivers: two long
+  edges at a small angle, their ends apart) are left as they are, and counted. This bound, not
+  min_angle, is what holds on every corner of the output (tests/test_tribogen_tessellation.py).
 
 :func:`clean_cells` returns the cleaned cells and the counts, which go to the sample's attrs.
 """
@@ -30,6 +35,11 @@ MAX_PASSES = 8
 # gave overlaps of 9% of a grain on the default sample, enough to make YADE's CGAL corrupt its heap;
 # 0.05 keeps them under 0.5%, measured by a separating-axis depth over all pairs)
 SHARP_EDGE_LIMIT = 0.05
+# the two far points of a needle corner (two long edges that almost meet) are merged only when closer
+# than this fraction of the mean edge: that merge bends the faces around them more than an edge
+# collapse of the same length (0.05 gave overlaps of 2.3% of a grain on the default sample; 0.02 none
+# beyond the 0.4% of the edge collapses)
+NEEDLE_LIMIT = 0.02
 # vertices whose positions agree to this fraction of the grain size are one vertex
 IDENTITY_TOLERANCE = 1e-7
 
@@ -198,9 +208,14 @@ def corner_angles(cells, subset=None):
 
 
 def violations(cells, spec, subset=None):
-    """Edges to collapse in the cells with ``subset`` true (all by default): ((k, 2) vertex pairs
-    for min_edge, (m, 2) for min_angle, and the number of sharp corners left because merging them
-    would move a vertex further than ``SHARP_EDGE_LIMIT`` mean edges: sliver faces)."""
+    """Edges to collapse in the cells with ``subset`` true (all by default): (k, 2) vertex pairs
+    for min_edge and (m, 2) for min_angle.
+
+    A corner (v; o1, o2) under min_angle is removed by merging the closest two of its three
+    points: v with o1 or o2 (a short edge), or o1 with o2 (a needle: two long edges that almost
+    meet). A merge is done only when those two points are closer than ``SHARP_EDGE_LIMIT``
+    (``NEEDLE_LIMIT`` for o1, o2) mean edges; any other corner (a sliver) is left and counted.
+    """
     c, a, b = cell_edges(cells, subset)
     length = np.linalg.norm(cells.vertices[a] - cells.vertices[b], axis=1)
     n = cells.n_cell
@@ -210,11 +225,14 @@ def violations(cells, spec, subset=None):
     v, o1, o2, angle, face = corner_angles(cells, subset)
     sharp = angle < spec["min_angle"]
     v, o1, o2, face = v[sharp], o1[sharp], o2[sharp], face[sharp]
-    l1 = np.linalg.norm(cells.vertices[o1] - cells.vertices[v], axis=1)
-    l2 = np.linalg.norm(cells.vertices[o2] - cells.vertices[v], axis=1)
-    fixable = np.minimum(l1, l2) < SHARP_EDGE_LIMIT * mean[cells.face_cell[face]]
-    angle_pairs = np.column_stack([v, np.where(l1 <= l2, o1, o2)])[fixable]
-    return edge_pairs, angle_pairs, int((~fixable).sum())
+    p = cells.vertices
+    candidates = np.stack([np.column_stack([v, o1]), np.column_stack([v, o2]), np.column_stack([o1, o2])])
+    distance = np.linalg.norm(p[candidates[:, :, 0]] - p[candidates[:, :, 1]], axis=2)     # (3, k)
+    best = np.argmin(distance, axis=0)
+    pick = np.arange(len(v))
+    limit = np.where(best == 2, NEEDLE_LIMIT, SHARP_EDGE_LIMIT)
+    fixable = distance[best, pick] < limit * mean[cells.face_cell[face]]
+    return edge_pairs, candidates[best, pick][fixable]
 
 
 def collapse(cells, pairs, canon, periods, scale):
@@ -303,7 +321,7 @@ def clean_cells(cells, spec, periods, scale):
     scale : the grain size d (sets the identity tolerance).
     Returns ``(cells, counts)`` with counts ``removed_min_volume``, ``removed_max_aspect``,
     ``collapsed_min_edge``, ``collapsed_min_angle``, ``removed_degenerate``, ``sharp_angles_left``
-    (corners under min_angle along two long edges, see :func:`violations`).
+    (the corners still under min_angle: slivers no small merge removes, see :func:`violations`).
     """
     counts = dict(removed_min_volume=0, removed_max_aspect=0, collapsed_min_edge=0,
                   collapsed_min_angle=0, removed_degenerate=0, sharp_angles_left=0)
@@ -322,7 +340,7 @@ def clean_cells(cells, spec, periods, scale):
     cells = remove_small_and_long(cells)
     subset = None                       # after the first pass, only the cells a collapse touched
     for _ in range(MAX_PASSES):
-        edge_pairs, angle_pairs, _ = violations(cells, spec, subset)
+        edge_pairs, angle_pairs = violations(cells, spec, subset)
         if len(edge_pairs) == 0 and len(angle_pairs) == 0:
             break
         canon = cell_canonical_vertices(cells, periods, IDENTITY_TOLERANCE * scale)
@@ -332,5 +350,5 @@ def clean_cells(cells, spec, periods, scale):
         counts["removed_degenerate"] += flattened
     # collapses may leave slivers
     cells = remove_small_and_long(cells)
-    counts["sharp_angles_left"] = violations(cells, spec)[2]
+    counts["sharp_angles_left"] = int(np.sum(corner_angles(cells)[3] < spec["min_angle"]))
     return cells, counts

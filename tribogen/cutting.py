@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from .polyhedra import COPLANAR_NORMAL, COPLANAR_OFFSET, cells_volume_centroid, fan_tetrahedra
@@ -257,14 +258,64 @@ def hull_cells(vertices, member, member_start, cells, scale):
     centroid = np.column_stack([np.bincount(tslot, weights=moment[:, k], minlength=len(ok)) for k in range(3)])
     centroid /= vol[:, None]
 
-    key = np.column_stack([tcell, np.round(eqs[:, :3] / COPLANAR_NORMAL),
-                           np.round(eqs[:, 3] / (COPLANAR_OFFSET * scale))]).astype(np.int64)
-    _, first, face_of = unique_rows(key, return_index=True, return_inverse=True)
-    face_of = face_of.ravel()
-    e = np.concatenate([tris[:, [0, 1]], tris[:, [1, 2]], tris[:, [2, 0]]])
-    e = np.sort(e, axis=1)
-    ef = np.tile(face_of, 3)
-    rows, counts = unique_rows(np.column_stack([ef, e]), return_counts=True)
-    boundary = rows[counts == 1]
+    counts = np.bincount(tslot, minlength=len(ok))
+    edge, edge_face, face_slot = _hull_faces(np.concatenate([[0], np.cumsum(counts)]), tris, eqs,
+                                             COPLANAR_NORMAL, COPLANAR_OFFSET * scale)
     return Hulls(cell=ok, vertex_cell=vcell, vertex=vids, volume=vol, centroid=centroid,
-                 edge=boundary[:, 1:], edge_face=boundary[:, 0], face_cell=tcell[first])
+                 edge=edge, edge_face=edge_face, face_cell=ok[face_slot])
+
+
+@numba.njit(cache=True, nogil=True)
+def _hull_faces(tri_start, tris, eqs, tol_normal, tol_offset):
+    """Faces of hulls from their triangles (hull k owns ``tris[tri_start[k]:tri_start[k+1]]``,
+    with Qhull's plane ``eqs`` (unit normal, offset)): triangles whose planes agree to
+    ``tol_normal`` (each normal component) and ``tol_offset`` form one face. Returns the faces'
+    boundary edges (E, 2) (a < b, sorted by face), their face (E,), and the hull of each face."""
+    n_tri = len(tris)
+    edge = np.empty((3 * n_tri, 2), dtype=np.int64)
+    edge_face = np.empty(3 * n_tri, dtype=np.int64)
+    face_slot = np.empty(n_tri, dtype=np.int64)
+    face_of = np.empty(n_tri, dtype=np.int64)
+    rep = np.empty(n_tri, dtype=np.int64)
+    ends = np.empty((3 * n_tri, 2), dtype=np.int64)
+    n_face = 0
+    n_edge = 0
+    for k in range(len(tri_start) - 1):
+        s, e = tri_start[k], tri_start[k + 1]
+        first_face = n_face
+        for t in range(s, e):
+            found = -1
+            for f in range(first_face, n_face):
+                r = rep[f]
+                if (abs(eqs[t, 0] - eqs[r, 0]) <= tol_normal and abs(eqs[t, 1] - eqs[r, 1]) <= tol_normal
+                        and abs(eqs[t, 2] - eqs[r, 2]) <= tol_normal and abs(eqs[t, 3] - eqs[r, 3]) <= tol_offset):
+                    found = f
+                    break
+            if found < 0:
+                found = n_face
+                rep[n_face] = t
+                face_slot[n_face] = k
+                n_face += 1
+            face_of[t] = found
+        for f in range(first_face, n_face):
+            m = 0
+            for t in range(s, e):
+                if face_of[t] != f:
+                    continue
+                for j in range(3):
+                    a, b = tris[t, j], tris[t, (j + 1) % 3]
+                    ends[m, 0] = min(a, b)
+                    ends[m, 1] = max(a, b)
+                    m += 1
+            # a face's boundary: the edges of its triangles that only one of them has
+            for i in range(m):
+                count = 0
+                for j in range(m):
+                    if ends[j, 0] == ends[i, 0] and ends[j, 1] == ends[i, 1]:
+                        count += 1
+                if count == 1:
+                    edge[n_edge, 0] = ends[i, 0]
+                    edge[n_edge, 1] = ends[i, 1]
+                    edge_face[n_edge] = f
+                    n_edge += 1
+    return edge[:n_edge], edge_face[:n_edge], face_slot[:n_face]
