@@ -1,16 +1,21 @@
 """Benchmark of the NLGS kernels against Siconos's fc3d NSGS, measured in one run.
 
     .venv/bin/python bench/bench_nlgs.py [--piles 5x5x5 8x8x8 24x24x6] [--no-fclib]
+                                         [--sample-size 200e-6] [--warmup 300] [--workdir DIR]
                                          [--skip-siconos] [--max-sweeps 20000]
 
-For every FCLIB problem of ../shared/data/fclib (except the known-stalling ones, listed) and
-for synthetic piles of nx x ny x nz cubes (default about 1.3k, 5.6k and 40k contact points,
-global form M v = H r + f), times to reach the CONTRACT's error 1e-4 and 1e-6 from zero:
-ours matrix-free (``solve_nlgs``, global problems with block-diagonal M), ours assembled
-(``solve_nlgs_assembled`` on W = H^T M^-1 H) and Siconos 4.4's ``fc3d_nsgs`` (default options,
-sparse-block W, run by Debian's /usr/bin/python3.11 in a subprocess without the venv).
-Prints a table with sweeps, seconds, ratios Siconos / ours and contact updates per second
-(contacts x sweeps / seconds), then the raw rate of plain sweeps (every contact visited).
+Problems: the NLGS problem of the shear test of a generated sample (``engine_problem``: about
+2,000 grains at 200 um, captured from the engine after ``--warmup`` steps), every FCLIB problem
+of ../shared/data/fclib (except the known-stalling ones, listed) and synthetic piles of
+nx x ny x nz cubes (default about 1.3k, 5.6k and 40k contact points, global form
+M v = H r + f). For each, times to reach the CONTRACT's error 1e-4 and 1e-6 from zero: ours
+matrix-free (``solve_nlgs``, body-form problems), ours assembled (``solve_nlgs_assembled`` on
+W = H^T M^-1 H) and Siconos 4.4's ``fc3d_nsgs`` (default options, sparse-block W, run by
+Debian's /usr/bin/python3.11 in a subprocess without the venv). Prints a table with sweeps,
+seconds, ratios Siconos / ours and contact updates per second (local solves actually done /
+seconds: contacts skipped while open are not counted; Siconos: contacts x sweeps), then the raw
+rate of plain sweeps (every contact visited, no convergence test) of the point-contact rows,
+the generic rows and the assembled path.
 Times are CPU seconds of the solve only (the machine is shared: process time is what the
 solver itself used; our kernels are compiled beforehand; Siconos's time is taken around
 ``fc3d_nsgs`` inside its process).
@@ -29,9 +34,9 @@ import scipy.sparse as sparse
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from solver.fclib import (GlobalProblem, LocalProblem, block_rows, body_form,  # noqa: E402
-                          condense, contract_error, read_problem, _warm_up)
-from solver.nlgs import solve_nlgs, solve_nlgs_assembled  # noqa: E402
+from solver.fclib import (BodyForm, GlobalProblem, LocalProblem, block_rows,  # noqa: E402
+                          body_form, condense, contract_error, read_problem, _warm_up)
+from solver.nlgs import _point_rows, _rigid_bodies, solve_nlgs, solve_nlgs_assembled  # noqa: E402,E501
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "fclib"
 STALLING = {"RockPile_tob1.dat", "BoxesStack1-i100000-32.hdf5.dat",
@@ -142,30 +147,117 @@ def cube_pile(shape, side=0.01, density=2500.0, mu=0.5, step=1e-3, gravity=9.81,
     return problem, centres
 
 
+# ------------------------------------------------------------------------------ engine sample
+
+def _capture_engine_problem(size, warmup, workdir):
+    """The arguments of the engine's last solve_nlgs call after ``warmup`` steps (see
+    ``engine_problem``), as a dict of arrays."""
+    import solver.step
+    from bench.bench_solver import ROOT, generate, shear_scene
+    from solver.model import build_model
+    from solver.state import State
+    from tribogen import formats
+    sample = Path(workdir) / f"sample_{size:g}.h5"
+    if not sample.exists():
+        print(f"generating a {size:g} m sample in {workdir} ...", file=sys.stderr, flush=True)
+        generated = generate(ROOT / "configs" / "samples" / "default.toml", workdir,
+                             f"sample_{size:g}", size)
+        os.replace(generated, sample)
+    scene, data = formats.load_scene(shear_scene(sample, workdir, f"sample_{size:g}"))
+    model = build_model(scene, data)
+    engine = solver.step.Engine(model, scene)
+    state = State.initial(model)
+    captured = {}
+    kernel = solver.step.solve_nlgs
+
+    def capture(*args):
+        names = ("body_a", "body_b", "Ha", "Hb", "inv_mass", "v", "w", "mu", "cohesion")
+        captured.update({name: np.array(value, copy=True) for name, value in zip(names, args)})
+        return kernel(*args)
+
+    solver.step.solve_nlgs = capture
+    try:
+        for step in range(warmup):
+            engine.step(state)
+            if step % 50 == 0:
+                print(f"  engine step {step}/{warmup}, {engine.n_contact} contact points",
+                      file=sys.stderr, flush=True)
+    finally:
+        solver.step.solve_nlgs = kernel
+    return captured
+
+
+def engine_problem(size, warmup, workdir):
+    """(BodyForm, cohesion (n_c,), LocalProblem) of the NLGS problem of the last of ``warmup``
+    steps of the shear test (configs/scenes/default_shear.toml, the paper's 500 MPa) on a
+    sample generated by tribogen from configs/samples/default.toml with lx = ly = ``size``
+    (200e-6: about 2,000 grains). The problem is captured at the engine's call of solve_nlgs:
+    its free velocity, w, mu, cohesion and warm start (dropped: every solver here starts from 0),
+    kept in ``workdir`` for the next run.
+    The local form is condensed exactly: W = H^T M^-1 H, q = H^T v_free + w - W c e_N (the
+    cohesion shift r' = r + c e_N makes it a plain Coulomb problem)."""
+    cache = Path(workdir) / f"nlgs_problem_{size:g}_{warmup}.npz"
+    if cache.exists():
+        captured = dict(np.load(cache))
+    else:
+        captured = _capture_engine_problem(size, warmup, workdir)
+        np.savez(cache, **captured)
+    n_c = captured["mu"].size
+    n_b = captured["inv_mass"].shape[0]
+    body = BodyForm(body_a=captured["body_a"], body_b=captured["body_b"], Ha=captured["Ha"],
+                    Hb=captured["Hb"], inv_mass=captured["inv_mass"], v_free=captured["v"],
+                    w=captured["w"], mu=captured["mu"], dof_of_body=np.zeros((n_b, 6), np.int64))
+    rows, cols, values = [], [], []
+    for side, H in ((body.body_a, body.Ha), (body.body_b, body.Hb)):
+        contact, dof, k = np.nonzero(H)
+        keep = side[contact] >= 0
+        contact, dof, k = contact[keep], dof[keep], k[keep]
+        rows.append(6 * side[contact] + dof)
+        cols.append(3 * contact + k)
+        values.append(H[contact, dof, k])
+    H = sparse.csr_matrix((np.concatenate(values), (np.concatenate(rows),
+                                                      np.concatenate(cols))),
+                          shape=(6 * n_b, 3 * n_c))
+    inverse = sparse.block_diag(list(body.inv_mass), format="csr")
+    W = (H.T @ inverse @ H).tocsr()
+    shift = np.zeros(3 * n_c)
+    shift[0::3] = captured["cohesion"]
+    q = H.T @ body.v_free.ravel() + body.w.ravel() - W @ shift
+    return body, captured["cohesion"], LocalProblem(W=W, q=q.reshape(-1, 3), mu=body.mu)
+
+
 # ------------------------------------------------------------------------------ runs
 
-def run_ours_matrix_free(body, tolerance, max_sweeps, **options):
-    r = np.zeros((body.mu.size, 3))
+def run_ours_matrix_free(body, tolerance, max_sweeps, cohesion=None, **options):
+    """(CPU seconds, sweeps, local solves, r' = r + cohesion e_N) of solve_nlgs from zero."""
+    n_c = body.mu.size
+    cohesion = np.zeros(n_c) if cohesion is None else cohesion
+    r = np.zeros((n_c, 3))
     v = body.v_free.copy()
+    stats = np.zeros(2, dtype=np.int64)
     start = time.process_time()
     sweeps, _ = solve_nlgs(body.body_a, body.body_b, body.Ha, body.Hb, body.inv_mass, v, body.w,
-                           body.mu, np.zeros(body.mu.size), r, tolerance, max_sweeps,
-                           options.get("relaxation", 1.0), 1, options.get("ordering", 0),
-                           options.get("check_every", 0), 0, options.get("skip_open", True),
-                           options.get("acceleration", 0))
-    return time.process_time() - start, int(sweeps), r
+                           body.mu, cohesion, r, tolerance, max_sweeps,
+                           options.get("relaxation", 1.0), options.get("norm_kind", 1),
+                           options.get("ordering", 0), options.get("check_every", 0), 0,
+                           options.get("skip_open", True), options.get("acceleration", 0),
+                           options.get("point_form", True), stats)
+    seconds = time.process_time() - start
+    r[:, 0] += cohesion
+    return seconds, int(sweeps), int(stats[0]), r
 
 
 def run_ours_assembled(blocked, local, tolerance, max_sweeps, **options):
     row_ptr, block_col, blocks = blocked
     r = np.zeros((local.mu.size, 3))
+    stats = np.zeros(2, dtype=np.int64)
     start = time.process_time()
     sweeps, _ = solve_nlgs_assembled(row_ptr, block_col, blocks, np.ascontiguousarray(local.q),
                                      local.mu, r, tolerance, max_sweeps,
                                      options.get("relaxation", 1.0), 1,
                                      options.get("ordering", 0), options.get("check_every", 0),
-                                     0, options.get("skip_open", True))
-    return time.process_time() - start, int(sweeps), r
+                                     0, options.get("skip_open", True), stats)
+    return time.process_time() - start, int(sweeps), int(stats[0]), r
 
 
 def run_siconos(local, max_sweeps, workdir):
@@ -192,9 +284,9 @@ def run_siconos(local, max_sweeps, workdir):
     return results
 
 
-def format_row(name, n_c, kind, tolerance, seconds, sweeps, error, baseline):
+def format_row(name, n_c, kind, tolerance, seconds, sweeps, updates, error, baseline):
     ratio = f"{baseline / seconds:7.1f}" if baseline and seconds > 0 else "      -"
-    rate = n_c * sweeps / seconds / 1e6 if seconds > 0 else float("nan")
+    rate = updates / seconds / 1e6 if seconds > 0 else float("nan")
     return (f"{name[:34]:34s} {n_c:6d} {kind:12s} {tolerance:7.0e} {sweeps:7d} {seconds:9.4f} "
             f"{error:9.2e} {rate:7.2f} {ratio}")
 
@@ -202,36 +294,53 @@ def format_row(name, n_c, kind, tolerance, seconds, sweeps, error, baseline):
 RATE_SWEEPS = 200
 
 
-def raw_update_rate(body, blocked, local):
-    """Contact updates per CPU second of plain sweeps (every contact visited, no convergence
-    test), matrix-free (None if not a body-form problem) and assembled."""
-    n_c = local.mu.size
+def raw_update_rate(body, blocked, local, cohesion=None):
+    """Local solves per CPU second of plain sweeps (every contact visited, no convergence test):
+    matrix-free with the point-contact rows (None when the problem has not that form) and with
+    the generic rows (None if not a body-form problem), and assembled."""
+    plain = dict(check_every=10 ** 9, skip_open=False)
     rates = []
-    # one sweep first: a new array layout (e.g. a non-contiguous view) compiles a new version
-    if body is not None:
-        run_ours_matrix_free(body, 0.0, 1, check_every=10 ** 9, skip_open=False)
-    run_ours_assembled(blocked, local, 0.0, 1, check_every=10 ** 9, skip_open=False)
-    if body is not None:
-        seconds, sweeps, _ = run_ours_matrix_free(body, 0.0, RATE_SWEEPS, check_every=10 ** 9,
-                                                  skip_open=False)
-        rates.append(n_c * sweeps / seconds)
-    else:
-        rates.append(None)
-    seconds, sweeps, _ = run_ours_assembled(blocked, local, 0.0, RATE_SWEEPS,
-                                            check_every=10 ** 9, skip_open=False)
-    rates.append(n_c * sweeps / seconds)
+    for point_form in (True, False):
+        if body is None or (point_form and not has_point_form(body)):
+            rates.append(None)
+            continue
+        # one sweep first: a new array layout (e.g. a non-contiguous view) compiles a new version
+        run_ours_matrix_free(body, 0.0, 1, cohesion, point_form=point_form, **plain)
+        seconds, _, updates, _ = run_ours_matrix_free(body, 0.0, RATE_SWEEPS, cohesion,
+                                                      point_form=point_form, **plain)
+        rates.append(updates / seconds)
+    run_ours_assembled(blocked, local, 0.0, 1, **plain)
+    seconds, _, updates, _ = run_ours_assembled(blocked, local, 0.0, RATE_SWEEPS, **plain)
+    rates.append(updates / seconds)
     return rates
 
 
-def bench_problem(name, problem, max_sweeps, skip_siconos, options, lines, rate_lines):
+def has_point_form(body):
+    bodies, rigid = _rigid_bodies(body.inv_mass)
+    if not rigid:
+        return False
+    n_c = body.mu.size
+    return _point_rows(body.body_a, body.body_b, body.Ha, body.Hb, np.zeros((n_c, 12)),
+                       np.zeros(n_c, dtype=np.bool_), body.w, body.mu, np.zeros(n_c))[1]
+
+
+def _rate(value):
+    return f"{value / 1e6:6.2f}" if value else "     -"
+
+
+def bench_problem(name, problem, max_sweeps, skip_siconos, options, lines, rate_lines,
+                  body=None, cohesion=None, assembled=True):
+    """Time one problem (a Local/GlobalProblem, or with ``body`` given: that BodyForm and
+    ``problem`` its local form) at every tolerance; rows go to ``lines``. ``assembled``: also
+    time our assembled path (its raw rate is always measured)."""
     local = condense(problem)
     n_c = local.mu.size
-    body = body_form(problem) if isinstance(problem, GlobalProblem) else None
+    if body is None and isinstance(problem, GlobalProblem):
+        body = body_form(problem)
     blocked = block_rows(local.W)
-    rates = raw_update_rate(body, blocked, local)
-    rate_lines.append(f"{name[:34]:34s} {n_c:6d} matrix-free "
-                      + (f"{rates[0] / 1e6:6.2f}" if rates[0] else "     -")
-                      + f"  assembled {rates[1] / 1e6:6.2f}  M updates/s (plain sweeps)")
+    rates = raw_update_rate(body, blocked, local, cohesion)
+    rate_lines.append(f"{name[:34]:34s} {n_c:6d} matrix-free point {_rate(rates[0])}  generic "
+                      f"{_rate(rates[1])}  assembled {_rate(rates[2])}  M updates/s")
     print(rate_lines[-1], flush=True)
     siconos = None
     if not skip_siconos:
@@ -242,18 +351,22 @@ def bench_problem(name, problem, max_sweeps, skip_siconos, options, lines, rate_
                 print(f"{name}: {error}", file=sys.stderr)
     for index, tolerance in enumerate(TOLERANCES):
         baseline = siconos[index]["seconds"] if siconos else None
+        first = len(lines)
         if siconos:
             s = siconos[index]
             lines.append(format_row(name, n_c, "siconos", tolerance, s["seconds"], s["sweeps"],
-                                    s["our_error"], None))
+                                    n_c * s["sweeps"], s["our_error"], None))
         if body is not None:
-            seconds, sweeps, r = run_ours_matrix_free(body, tolerance, max_sweeps, **options)
+            seconds, sweeps, updates, r = run_ours_matrix_free(body, tolerance, max_sweeps,
+                                                               cohesion, **options)
             lines.append(format_row(name, n_c, "matrix-free", tolerance, seconds, sweeps,
+                                    updates, contract_error(local, r), baseline))
+        if assembled:
+            seconds, sweeps, updates, r = run_ours_assembled(blocked, local, tolerance,
+                                                             max_sweeps, **options)
+            lines.append(format_row(name, n_c, "assembled", tolerance, seconds, sweeps, updates,
                                     contract_error(local, r), baseline))
-        seconds, sweeps, r = run_ours_assembled(blocked, local, tolerance, max_sweeps, **options)
-        lines.append(format_row(name, n_c, "assembled", tolerance, seconds, sweeps,
-                                contract_error(local, r), baseline))
-        print(*lines[-(3 if body is not None else 2):], sep="\n", flush=True)
+        print(*lines[first:], sep="\n", flush=True)
 
 
 def main(argv=None):
@@ -271,6 +384,14 @@ def main(argv=None):
     parser.add_argument("--check-every", type=int, default=0)
     parser.add_argument("--acceleration", type=int, default=0,
                         help="1: NNCG momentum in the matrix-free runs")
+    parser.add_argument("--sample-size", type=float, default=200e-6,
+                        help="lx = ly (m) of the generated sample whose shear-test NLGS problem "
+                             "is timed (default 200e-6: about 2,000 grains; 0: none)")
+    parser.add_argument("--warmup", type=int, default=300,
+                        help="engine steps before the sample's problem is captured (default 300)")
+    parser.add_argument("--workdir", default=None,
+                        help="where the generated sample is kept between runs (default: a "
+                             "temporary directory)")
     args = parser.parse_args(argv)
     options = dict(relaxation=args.relaxation, ordering=args.ordering,
                    check_every=args.check_every, acceleration=args.acceleration)
@@ -289,6 +410,14 @@ def main(argv=None):
         shape = tuple(int(k) for k in pile.split("x"))
         problems.append((f"cube pile {pile}", lambda shape=shape: cube_pile(shape)[0]))
     rate_lines = []
+    if args.sample_size > 0:
+        workdir = args.workdir or tempfile.mkdtemp(prefix="bench_nlgs_")
+        os.makedirs(workdir, exist_ok=True)
+        body, cohesion, local = engine_problem(args.sample_size, args.warmup, workdir)
+        # our assembled path is not timed there: W has ~100 blocks per row (0.8 M updates/s)
+        bench_problem(f"shear {args.sample_size:g} m, step {args.warmup}", local,
+                      args.max_sweeps_large, args.skip_siconos, options, lines, rate_lines,
+                      body, cohesion, assembled=False)
     for name, make in problems:
         problem = make()
         cap = args.max_sweeps if problem.n_contact <= 20000 else args.max_sweeps_large

@@ -4,7 +4,8 @@ Moreau (1994), Jean (1999): sweep the contacts one by one; for each, the local v
 ``u_c = Ha[c].T v[a] + Hb[c].T v[b] + w[c]`` (body velocities hold the effect of every other
 contact), the 3x3 local problem with Delassus block ``W_cc`` is solved exactly
 (``solver.local.solve_local_coulomb``) and the impulse change is scattered back into the two
-bodies' velocities through ``M^-1 H`` (precomputed once per solve). No global matrix is built.
+bodies' velocities through ``M^-1 H`` (precomputed per contact, or for point contacts between
+rigid bodies applied as the bodies' inverse masses at the lever arms). No global matrix is built.
 
 Notation (code -> paper / FCLIB):
 
@@ -21,14 +22,31 @@ Notation (code -> paper / FCLIB):
 Cohesion (LMGC90's IQS_WET_DS_CLB, velocity form): the law is Coulomb-Signorini on the shifted
 impulse ``r' = r + cohesion e_N``; the sweep solves for ``r'`` and stores ``r``.
 
-Convergence norms (``norm_kind``): 0 = LMGC90's 'Quad', ``sqrt(sum |dr|^2 / sum |r|^2)`` over one
-sweep; 1 = the natural-map error of the CONTRACT / FCLIB,
+Convergence norms (``norm_kind``): 0 = 'quad', ``sqrt(sum |dr|^2 / sum |r|^2)`` over one sweep
+(the relative change of the impulses); 1 = the natural-map error of the CONTRACT / FCLIB,
 ``|r' - P_K(r' - (u + mu |u_T| e_N))| / max(|q|, |r'|, |u|)`` with ``q`` the free local velocity,
-evaluated matrix-free every ``check_every`` sweeps (0: adaptive). With norm_kind 1 a stalling
-error lowers the relaxation (``_adapt_relaxation``).
+evaluated matrix-free every ``check_every`` sweeps (0: adaptive); 2 = LMGC90's 'Maxm' (its
+nlgs check_type 'Maxm ': with WR_c = W_cc r_c and DV_c = W_cc dr_c over one sweep and the means
+over the N contacts carrying an impulse, converged when MaxmDV = max |DV_c| / sqrt(mean
+|WR_c|^2), MaxmDVR = max |DV_c| |r_c| / mean (WR_c . r_c) and |MeanDVoR| = |sum DV_c . r_c| /
+sum WR_c . r_c are all below tol; the error returned is the largest of the three). 'quad' and
+'maxm' cost nothing but the sweep's own running sums. With norm_kind 1 a stalling error lowers
+the relaxation (``_adapt_relaxation``).
+
+Memory layout: everything one contact update reads is one contiguous row of float64 (a header
+of w, mu, cohesion, W_cc and its inverse, computed once per solve, then H). When every contact
+is a point contact between rigid bodies (H = [F; skew(l) F], the inverse mass with a diagonal
+translational block and no coupling) the row holds the frame and the two lever arms instead of
+H and M^-1 H of both sides (33 instead of 90 float64: large problems are limited by memory
+traffic); any other problem (FCLIB global problems with general blocks) runs the generic rows.
+Both give the same iterates up to rounding.
 
 Ordering (``ordering``): 0 = forward every sweep, 1 = forward then backward (symmetric GS),
-2 = a fresh random permutation every sweep (Siconos's NSGS shuffle), seeded by ``seed``.
+2 = a fresh random permutation every sweep (Siconos's NSGS shuffle), seeded by ``seed``,
+3 = backward every sweep, 4 = forward over one seeded random permutation (matrix-free path
+only; the rows are stored permuted): the order contacts come in from the broad phase or a file
+is not the best for Gauss-Seidel, a random one takes 5-35% fewer sweeps on the piles, the
+sheared sample and most FCLIB problems.
 
 The assembled path (``solve_nlgs_assembled``) runs the same local solver on a local problem
 ``u = W r + q`` given as 3x3 blocks in block-compressed rows (FCLIB local problems, or a global
@@ -640,6 +658,7 @@ def _check_interval(check_every, sweeps):
 
 
 NORM_QUAD, NORM_NATURAL, NORM_MAXM = 0, 1, 2
+ORDER_PERMUTED = 4
 
 
 @jit
@@ -666,7 +685,9 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
     norm_kind : 0 'quad' (relative change of r over a sweep), 1 natural-map error (CONTRACT),
     2 LMGC90's 'Maxm' (``_maxm_error``: largest |W_cc dr_c| against the mean |W_cc r_c|, and
     the same weighted by |r_c|; severe where 'quad' lets one bad contact hide among many).
-    ordering : 0 forward, 1 symmetric, 2 shuffled, 3 backward; check_every : sweeps between
+    ordering : 0 forward, 1 symmetric, 2 shuffled, 3 backward, 4 forward over one random
+    permutation fixed for the solve (seeded by ``seed``; the rows are stored in that order, so
+    the sweep keeps reading memory in sequence); check_every : sweeps between
     natural-map evaluations (norm_kind 1), 0 = adaptive (``_check_interval``); seed : of the
     shuffle; skip_open : visit contacts open at their last visits only every IDLE_VISIT-th
     sweep (``_sweep``); acceleration : 0 none, 1 nonsmooth nonlinear conjugate gradient
@@ -700,11 +721,23 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
     v_work[:n_b] = v
     ia = np.where(body_a >= 0, body_a, none)
     ib = np.where(body_b >= 0, body_b, none)
+    r_work = np.empty((n_c, 3))
+    if ordering == ORDER_PERMUTED:
+        # the rows themselves are permuted: the sweep still reads memory in sequence
+        np.random.seed(seed)
+        permutation = np.random.permutation(n_c)
+        rows = rows[permutation]
+        ia = ia[permutation]
+        ib = ib[permutation]
+        r_work[:] = r[permutation]
+    else:
+        permutation = np.arange(n_c)
+        r_work[:] = r
     sum_q = 0.0
     if norm_kind == NORM_NATURAL:
         zero = np.zeros((n_c, 3))
         sum_q = _rows_natural_map_sums(point, rows, v_work, ia, ib, zero)[1]
-    _scatter_all(point, rows, bodies, v_work, ia, ib, none, r)
+    _scatter_all(point, rows, bodies, v_work, ia, ib, none, r_work)
     if ordering == 2:
         np.random.seed(seed)
     order = np.arange(n_c)
@@ -717,16 +750,16 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
     next_check = _check_interval(check_every, 0)
     best = np.inf
     best_sweep = 0
-    r_start = r.copy()
+    r_start = r_work.copy()
     direction = np.zeros((n_c, 3))
     move = np.zeros((n_c, 3))
     change_before = 0.0
     while sweeps < max_sweeps:
         _next_order(order, sweeps, ordering)
         if acceleration:
-            r_start[:] = r
+            r_start[:] = r_work
         acc[:] = 0.0
-        sum_dr, sum_r, done = _sweep(order, point, rows, bodies, v_work, ia, ib, none, r,
+        sum_dr, sum_r, done = _sweep(order, point, rows, bodies, v_work, ia, ib, none, r_work,
                                      relaxation, idle, sweeps, skip_open,
                                      norm_kind == NORM_MAXM, acc)
         updates += done
@@ -739,7 +772,7 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
                     break
                 idle[:] = 0
         elif sweeps >= next_check or sweeps == max_sweeps:
-            sum_f, sum_u, sum_rr = _rows_natural_map_sums(point, rows, v_work, ia, ib, r)
+            sum_f, sum_u, sum_rr = _rows_natural_map_sums(point, rows, v_work, ia, ib, r_work)
             checks += 1
             error = _relative_error(sum_f, sum_q, sum_u, sum_rr)
             if error <= tol:
@@ -748,9 +781,10 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
                                                              relaxation)
             next_check = sweeps + _check_interval(check_every, sweeps)
         if acceleration and sweeps < max_sweeps:
-            change_before = _momentum_step(r, r_start, direction, change_before, move)
+            change_before = _momentum_step(r_work, r_start, direction, change_before, move)
             _scatter_all(point, rows, bodies, v_work, ia, ib, none, move)
     v[:] = v_work[:n_b]
+    r[permutation] = r_work
     if stats is not None:
         stats[0] = updates
         stats[1] = checks
@@ -830,7 +864,8 @@ def assembled_natural_map_error(row_ptr, block_col, blocks, q, mu, r):
 
 @jit
 def solve_nlgs_assembled(row_ptr, block_col, blocks, q, mu, r, tol, max_sweeps, relaxation,
-                         norm_kind, ordering=0, check_every=0, seed=0, skip_open=True):
+                         norm_kind, ordering=0, check_every=0, seed=0, skip_open=True,
+                         stats=None):
     """NLGS on an assembled local problem u = W r + q (no cohesion), W in 3x3 block rows.
 
     row_ptr : (n_c + 1,) int64; block_col : (n_blocks,) int64; blocks : (n_blocks, 3, 3)
@@ -847,8 +882,11 @@ def solve_nlgs_assembled(row_ptr, block_col, blocks, q, mu, r, tol, max_sweeps, 
         np.random.seed(seed)
     order = np.arange(n_c)
     idle = np.zeros(n_c, dtype=np.int64)
+    acc = np.zeros(MAXM_WIDTH)
     error = np.inf
     sweeps = 0
+    updates = 0
+    checks = 0
     next_check = _check_interval(check_every, 0)
     best = np.inf
     best_sweep = 0
@@ -856,6 +894,7 @@ def solve_nlgs_assembled(row_ptr, block_col, blocks, q, mu, r, tol, max_sweeps, 
         _next_order(order, sweeps, ordering)
         sum_dr = 0.0
         sum_r = 0.0
+        acc[:] = 0.0
         for idx in range(n_c):
             c = order[idx]
             if skip_open and idle[c] >= IDLE_SWEEPS and (sweeps + c) % IDLE_VISIT != 0:
@@ -864,24 +903,31 @@ def solve_nlgs_assembled(row_ptr, block_col, blocks, q, mu, r, tol, max_sweeps, 
             u0, u1, u2 = _assembled_row_velocity(row_ptr, block_col, blocks, q, r, c)
             d0, d1, d2 = _update_contact(local[c], 0, singular[c], c, u0, u1, u2, mu[c], 0.0, r,
                                          relaxation)
+            updates += 1
             if was_open and r[c, 0] == 0.0:
                 idle[c] += 1
             else:
                 idle[c] = 0
             sum_dr += d0 * d0 + d1 * d1 + d2 * d2
             sum_r += r[c, 0] * r[c, 0] + r[c, 1] * r[c, 1] + r[c, 2] * r[c, 2]
+            if norm_kind == NORM_MAXM:
+                _maxm_accumulate(local[c], 0, d0, d1, d2, r[c, 0], r[c, 1], r[c, 2], acc)
         sweeps += 1
-        if norm_kind == 0:
-            error = math.sqrt(sum_dr / sum_r) if sum_r > 0.0 else math.sqrt(sum_dr)
+        if norm_kind != NORM_NATURAL:
+            error = _change_error(norm_kind, sum_dr, sum_r, acc)
             if error <= tol:
                 if idle_count(idle) == 0 or sweeps == max_sweeps:
                     break
                 idle[:] = 0
         elif sweeps >= next_check or sweeps == max_sweeps:
             error = assembled_natural_map_error(row_ptr, block_col, blocks, q, mu, r)
+            checks += 1
             if error <= tol:
                 break
             best, best_sweep, relaxation = _adapt_relaxation(error, sweeps, best, best_sweep,
                                                              relaxation)
             next_check = sweeps + _check_interval(check_every, sweeps)
+    if stats is not None:
+        stats[0] = updates
+        stats[1] = checks
     return sweeps, error

@@ -258,7 +258,8 @@ def test_error_is_the_contract_definition_computed_independently():
                              problem["inv_mass"]) == pytest.approx(expected, rel=1e-9)
 
 
-@pytest.mark.parametrize("ordering,relaxation", [(0, 1.0), (1, 1.0), (2, 1.0), (0, 1.3)])
+@pytest.mark.parametrize("ordering,relaxation", [(0, 1.0), (1, 1.0), (2, 1.0), (4, 1.0),
+                                                 (0, 1.3)])
 def test_orderings_and_relaxation_converge_to_the_tolerance(ordering, relaxation):
     rng = np.random.default_rng(3)
     problem = random_problem(rng, n_body=8, n_contact=20)
@@ -432,8 +433,8 @@ def test_point_rows_are_used_only_for_point_contacts_between_rigid_bodies():
     assert not _rigid_bodies(full)[1]
 
 
-@pytest.mark.parametrize("seed", [21, 24])
-def test_point_rows_give_the_generic_iterates_and_the_dense_solution(seed):
+@pytest.mark.parametrize("seed,ordering", [(21, 0), (24, 4)])
+def test_point_rows_give_the_generic_iterates_and_the_dense_solution(seed, ordering):
     problem, H, inv_mass, W, v_free, q = rigid_point_problem(seed)
     problem["cohesion"][:] = np.random.default_rng(seed).uniform(0.0, 0.1, size=18)
     results = []
@@ -442,14 +443,14 @@ def test_point_rows_give_the_generic_iterates_and_the_dense_solution(seed):
         v = v_free.copy()
         stats = np.zeros(2, dtype=np.int64)
         solve_nlgs(p["body_a"], p["body_b"], p["Ha"], p["Hb"], p["inv_mass"], v, p["w"],
-                   p["mu"], p["cohesion"], p["r"], 0.0, 9, 1.0, 0, 0, 0, 0, False, 0,
+                   p["mu"], p["cohesion"], p["r"], 0.0, 9, 1.0, 0, ordering, 0, 0, False, 0,
                    point_form, stats)
         assert stats[0] == 9 * 18  # every contact solved in each of the 9 sweeps
         results.append((p["r"], v))
     assert np.allclose(results[0][0], results[1][0], rtol=1e-9, atol=1e-13)
     assert np.allclose(results[0][1], results[1][1], rtol=1e-9, atol=1e-13)
     v = v_free.copy()
-    sweeps, error = run(problem, v, tol=1e-12, max_sweeps=50000)
+    sweeps, error = run(problem, v, tol=1e-12, max_sweeps=50000, ordering=ordering)
     r = problem["r"]
     assert error <= 1e-12
     assert np.allclose(v.ravel(), v_free.ravel() + inv_mass @ H @ r.ravel())
