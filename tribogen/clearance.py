@@ -16,6 +16,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from .cleaning import select_cells
+
 # faces whose unit normal has |n_z| under this are vertical: their top edges belong to the faces next to them
 STEEP_FACE = 1e-3
 
@@ -173,64 +175,123 @@ def _bin_faces(start, xy, select, lo, size_x, size_y, nbx, nby, periodic_x, peri
 
 
 @numba.njit(cache=True, nogil=True)
+def _face_bounds(start, xy, plane):
+    """Per face: bounding box (n_face, 4) x0, x1, y0, y1 and z range (n_face, 2) of its polygon."""
+    n_face = len(start) - 1
+    box = np.empty((n_face, 4))
+    z = np.empty((n_face, 2))
+    for f in range(n_face):
+        box[f, 0] = np.inf
+        box[f, 1] = -np.inf
+        box[f, 2] = np.inf
+        box[f, 3] = -np.inf
+        z[f, 0] = np.inf
+        z[f, 1] = -np.inf
+        for j in range(start[f], start[f + 1]):
+            x, y = xy[j, 0], xy[j, 1]
+            box[f, 0] = min(box[f, 0], x)
+            box[f, 1] = max(box[f, 1], x)
+            box[f, 2] = min(box[f, 2], y)
+            box[f, 3] = max(box[f, 3], y)
+            h = plane[f, 0] * x + plane[f, 1] * y + plane[f, 2]
+            z[f, 0] = min(z[f, 0], h)
+            z[f, 1] = max(z[f, 1], h)
+    return box, z
+
+
+@numba.njit(cache=True, nogil=True)
+def _pair_difference(fa, fb, a_start, a_xy, a_plane, b_start, b_xy, b_plane, sx, sy, poly, tmp, clip):
+    """Largest (plane A - plane B) over the intersection of the projections of faces fa and fb
+    (B shifted by sx, sy): (value, x, y), value -inf when they do not overlap."""
+    na = a_start[fa + 1] - a_start[fa]
+    nb = b_start[fb + 1] - b_start[fb]
+    for j in range(nb):
+        clip[j, 0] = b_xy[b_start[fb] + j, 0] + sx
+        clip[j, 1] = b_xy[b_start[fb] + j, 1] + sy
+    n = na
+    for j in range(na):
+        poly[j, 0] = a_xy[a_start[fa] + j, 0]
+        poly[j, 1] = a_xy[a_start[fa] + j, 1]
+    for j in range(nb):
+        if n == 0:
+            break
+        n = _clip(poly, n, clip[j], clip[(j + 1) % nb], tmp)
+        for t in range(n):
+            poly[t, 0] = tmp[t, 0]
+            poly[t, 1] = tmp[t, 1]
+    best = -np.inf
+    best_x = 0.0
+    best_y = 0.0
+    for t in range(n):
+        x = poly[t, 0]
+        y = poly[t, 1]
+        d = (a_plane[fa, 0] * x + a_plane[fa, 1] * y + a_plane[fa, 2]
+             - (b_plane[fb, 0] * (x - sx) + b_plane[fb, 1] * (y - sy) + b_plane[fb, 2]))
+        if d > best:
+            best = d
+            best_x = x
+            best_y = y
+    return best, best_x, best_y
+
+
+@numba.njit(cache=True, nogil=True)
 def _largest_difference(a_start, a_xy, a_plane, a_bins, a_members, b_start, b_xy, b_plane, b_bins,
                         b_members, periods):
     """Largest (plane of face A - plane of face B) over the intersections of the projections of
     every face pair met in a common bin; returns (value, x, y) with x, y in A's frame (-inf when
-    no pair overlaps). ``periods`` (2,): lx, ly or 0 for a non-periodic direction."""
+    no pair overlaps). ``periods`` (2,): lx, ly or 0 for a non-periodic direction.
+
+    Pairs are pruned by bounds: a pair whose highest A point minus lowest B point is not above
+    the best value found so far cannot beat it; a first pass over the highest A and lowest B
+    faces of each bin finds a good best value, so that the deep faces are never clipped."""
+    a_box, a_z = _face_bounds(a_start, a_xy, a_plane)
+    b_box, b_z = _face_bounds(b_start, b_xy, b_plane)
     best = -np.inf
     best_x = 0.0
     best_y = 0.0
     poly = np.empty((256, 2))
     tmp = np.empty((256, 2))
     clip = np.empty((64, 2))
-    for bin_ in range(len(a_bins) - 1):
-        for ia in range(a_bins[bin_], a_bins[bin_ + 1]):
-            fa = a_members[ia]
-            na = a_start[fa + 1] - a_start[fa]
-            ax = 0.0
-            ay = 0.0
-            for j in range(a_start[fa], a_start[fa + 1]):
-                ax += a_xy[j, 0]
-                ay += a_xy[j, 1]
-            ax /= na
-            ay /= na
-            for ib in range(b_bins[bin_], b_bins[bin_ + 1]):
-                fb = b_members[ib]
-                nb = b_start[fb + 1] - b_start[fb]
-                if nb > 64 or na > 64:
+    for pass_ in range(2):
+        for bin_ in range(len(a_bins) - 1):
+            # pass 0: only the few A faces reaching highest and B faces reaching lowest in the bin
+            a_cut = -np.inf
+            b_cut = np.inf
+            if pass_ == 0:
+                top = np.sort(np.array([a_z[a_members[i], 1] for i in range(a_bins[bin_], a_bins[bin_ + 1])]))
+                bottom = np.sort(np.array([b_z[b_members[i], 0] for i in range(b_bins[bin_], b_bins[bin_ + 1])]))
+                if len(top) == 0 or len(bottom) == 0:
                     continue
-                bx = 0.0
-                by = 0.0
-                for j in range(b_start[fb], b_start[fb + 1]):
-                    bx += b_xy[j, 0]
-                    by += b_xy[j, 1]
-                bx /= nb
-                by /= nb
-                # the image of B nearest to A
-                sx = periods[0] * np.round((ax - bx) / periods[0]) if periods[0] > 0 else 0.0
-                sy = periods[1] * np.round((ay - by) / periods[1]) if periods[1] > 0 else 0.0
-                for j in range(nb):
-                    clip[j, 0] = b_xy[b_start[fb] + j, 0] + sx
-                    clip[j, 1] = b_xy[b_start[fb] + j, 1] + sy
-                n = na
-                for j in range(na):
-                    poly[j, 0] = a_xy[a_start[fa] + j, 0]
-                    poly[j, 1] = a_xy[a_start[fa] + j, 1]
-                for j in range(nb):
-                    if n == 0:
-                        break
-                    n = _clip(poly, n, clip[j], clip[(j + 1) % nb], tmp)
-                    for t in range(n):
-                        poly[t, 0] = tmp[t, 0]
-                        poly[t, 1] = tmp[t, 1]
-                for t in range(n):
-                    x = poly[t, 0]
-                    y = poly[t, 1]
-                    za = a_plane[fa, 0] * x + a_plane[fa, 1] * y + a_plane[fa, 2]
-                    zb = b_plane[fb, 0] * (x - sx) + b_plane[fb, 1] * (y - sy) + b_plane[fb, 2]
-                    if za - zb > best:
-                        best = za - zb
+                a_cut = top[max(0, len(top) - 4)]
+                b_cut = bottom[min(len(bottom) - 1, 3)]
+            for ia in range(a_bins[bin_], a_bins[bin_ + 1]):
+                fa = a_members[ia]
+                if a_z[fa, 1] < a_cut:
+                    continue
+                na = a_start[fa + 1] - a_start[fa]
+                for ib in range(b_bins[bin_], b_bins[bin_ + 1]):
+                    fb = b_members[ib]
+                    if b_z[fb, 0] > b_cut or a_z[fa, 1] - b_z[fb, 0] <= best:
+                        continue
+                    nb = b_start[fb + 1] - b_start[fb]
+                    if nb > 64 or na > 64:
+                        continue
+                    # the image of B nearest to A
+                    sx = 0.0
+                    sy = 0.0
+                    if periods[0] > 0:
+                        sx = periods[0] * np.round((a_box[fa, 0] + a_box[fa, 1] - b_box[fb, 0] - b_box[fb, 1])
+                                                   / (2.0 * periods[0]))
+                    if periods[1] > 0:
+                        sy = periods[1] * np.round((a_box[fa, 2] + a_box[fa, 3] - b_box[fb, 2] - b_box[fb, 3])
+                                                   / (2.0 * periods[1]))
+                    if (a_box[fa, 1] < b_box[fb, 0] + sx or b_box[fb, 1] + sx < a_box[fa, 0]
+                            or a_box[fa, 3] < b_box[fb, 2] + sy or b_box[fb, 3] + sy < a_box[fa, 2]):
+                        continue
+                    value, x, y = _pair_difference(fa, fb, a_start, a_xy, a_plane, b_start, b_xy, b_plane,
+                                                   sx, sy, poly, tmp, clip)
+                    if value > best:
+                        best = value
                         best_x = x
                         best_y = y
     return best, best_x, best_y
@@ -240,7 +301,22 @@ def largest_overlap(lower, upper, periods, bin_size):
     """max over (x, y) of (top of ``lower`` - bottom of ``upper``), both :class:`Cells` in one
     frame, and where it is reached: ``(value, (x, y))``. ``periods``: (lx or None, ly or None);
     ``bin_size``: the grid that pairs faces (about half a grain).
+
+    The cut cells give a first value v (reached, so the largest is at least v); then only the
+    cells that can beat it take part: lower cells reaching above v + the upper body's lowest
+    point, upper cells reaching below the lower body's highest point - v.
     """
+    first, _ = faces_overlap(select_cells(lower, lower.cut), select_cells(upper, upper.cut), periods, bin_size)
+    if not np.isfinite(first):
+        return faces_overlap(lower, upper, periods, bin_size)
+    low_top = np.maximum.reduceat(lower.vertices[lower.cell_vertex, 2], lower.cell_start[:-1])
+    up_bottom = np.minimum.reduceat(upper.vertices[upper.cell_vertex, 2], upper.cell_start[:-1])
+    return faces_overlap(select_cells(lower, low_top > first + up_bottom.min()),
+                         select_cells(upper, up_bottom < low_top.max() - first), periods, bin_size)
+
+
+def faces_overlap(lower, upper, periods, bin_size):
+    """:func:`largest_overlap` over every face of the cells given."""
     a_start, a_xy, a_plane, a_side = face_polygons(lower)
     b_start, b_xy, b_plane, b_side = face_polygons(upper)
     if len(a_xy) == 0 or len(b_xy) == 0:
