@@ -93,11 +93,26 @@ def test_cohesion_holds_through_a_zero_gap_touch_and_lets_go_beyond_the_toleranc
     assert gap[1] == pytest.approx(1e-10) and gap[2] == 0.0
 
 
-@pytest.mark.parametrize("e", [0.1, 0.5, 0.9])
-def test_damping_ratio_gives_the_restitution_of_a_linear_impact(e):
+def _no_tension_impact(zeta, h=1e-3):
+    """Brute force: x'' = -(x + 2 zeta x') by RK4 from x = 0, x' = 1 until the force would pull."""
+    def accel(x, v):
+        return -(x + 2.0 * zeta * v)
+    x, v = 0.0, 1.0
+    while x + 2.0 * zeta * v > 0.0:
+        k1x, k1v = v, accel(x, v)
+        k2x, k2v = v + 0.5 * h * k1v, accel(x + 0.5 * h * k1x, v + 0.5 * h * k1v)
+        k3x, k3v = v + 0.5 * h * k2v, accel(x + 0.5 * h * k2x, v + 0.5 * h * k2v)
+        k4x, k4v = v + h * k3v, accel(x + h * k3x, v + h * k3v)
+        x += h / 6.0 * (k1x + 2 * k2x + 2 * k3x + k4x)
+        v += h / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
+    return -v
+
+
+@pytest.mark.parametrize("e", [0.05, 0.3, 0.7, 0.95])
+def test_damping_ratio_gives_the_restitution_of_a_no_tension_linear_impact(e):
     zeta = model.zeta_from_restitution(e)
-    # a linear spring-dashpot impact rebounds with exp(-zeta pi / sqrt(1 - zeta^2))
-    assert math.exp(-zeta * math.pi / math.sqrt(1 - zeta ** 2)) == pytest.approx(e)
+    assert _no_tension_impact(zeta) == pytest.approx(e, abs=2e-3)
+    assert model.restitution_without_tension(zeta) == pytest.approx(e, rel=1e-9)
     assert model.zeta_from_restitution(1.0) == 0.0 and math.isinf(model.zeta_from_restitution(0.0))
 
 
@@ -121,3 +136,47 @@ def test_flat_body_refused_with_its_index():
     with pytest.raises(formats.FormatError, match="body 7 has coplanar vertices"):
         model.check_body("s.h5", 7, flat)
     model.check_body("s.h5", 0, handmade.box_vertices((0, 0, 0), (1, 1, 1e-6)))
+
+
+def _rotation(axis, angle):
+    axis = np.asarray(axis, dtype=np.float64) / np.linalg.norm(axis)
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + math.sin(angle) * k + (1 - math.cos(angle)) * k @ k
+
+
+UNIT_CUBE = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], dtype=np.float64)
+
+
+def _on_top(vertices, rotation, xy=(0.5, 0.5)):
+    """vertices (about their centre) rotated, then set down on the plane z = 1 at xy."""
+    moved = (vertices - vertices.mean(axis=0)) @ rotation.T
+    return moved + [xy[0], xy[1], 1.0 - moved[:, 2].min()]
+
+
+@pytest.mark.parametrize("name, upper, expected", [
+    ("face on face", UNIT_CUBE + [0, 0, 1], 4),
+    ("shifted face", UNIT_CUBE + [0.5, 0.3, 1], 4),
+    ("face turned 45 deg (octagon, reduced to 4)", _on_top(UNIT_CUBE, _rotation([0, 0, 1], math.pi / 4)), 4),
+    ("edge on face", _on_top(UNIT_CUBE, _rotation([1, 0, 0], math.pi / 4)), 2),
+    ("vertex on face", _on_top(UNIT_CUBE, _rotation([1, 0, 0], math.pi / 4) @ _rotation([0, 1, 0], math.pi / 5)), 1),
+    ("edge on face, along y", _on_top(UNIT_CUBE, _rotation([1, 0, 0], math.pi / 4) @ _rotation([0, 0, 1], math.pi / 2)), 2),
+])
+def test_contact_point_count_on_a_cube_face(name, upper, expected):
+    """The NSCD narrow phase's count: 4 points face-face, 2 edge-face, 1 vertex-face."""
+    assert contact_law.contact_point_count(UNIT_CUBE, upper, np.array([0.0, 0.0, 1.0]), 0.05) == expected, name
+
+
+def test_contact_point_count_of_shared_polygons_and_crossing_edges():
+    """A shared triangle gives 3, a shared hexagon 4 (reduced); two crossing edges give 1."""
+    z = np.array([0.0, 0.0, 1.0])
+    triangle = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], dtype=np.float64)
+    below, above = np.vstack([triangle, [[0.3, 0.3, -1]]]), np.vstack([triangle, [[0.3, 0.3, 1]]])
+    assert contact_law.contact_point_count(below, above, z, 0.05) == 3
+    angles = np.linspace(0, 2 * np.pi, 7)[:-1]
+    hexagon = np.c_[np.cos(angles), np.sin(angles), np.zeros(6)]
+    assert contact_law.contact_point_count(np.vstack([hexagon, [[0, 0, -1]]]),
+                                           np.vstack([hexagon, [[0, 0, 1]]]), z, 0.05) == 4
+    # a wedge ridge along x under a wedge ridge along y: the two edges cross at one point
+    ridge_x = np.array([[0, -1, -1], [1, -1, -1], [0, 1, -1], [1, 1, -1], [0, 0, 0], [1, 0, 0]], dtype=np.float64)
+    ridge_y = ridge_x[:, [1, 0, 2]] * [1, 1, -1] + [0.5, -0.5, 0]
+    assert contact_law.contact_point_count(ridge_x, ridge_y, z, 0.05) == 1

@@ -162,13 +162,14 @@ def test_contact_through_periodic_boundary_gives_the_same_forces_and_torques(tmp
 def test_cohesion_holds_below_threshold_and_lets_go_above_also_through_the_boundary(tmp_path):
     """Pairs of boxes sharing a face at zero overlap, cohesion C, pulled apart with P (fault 3).
 
-    P = 0.5 C holds (displacement of the order of the elastic overlap), P = 2 C separates; both in
-    the cell and through its periodic boundary in x.
+    C is per contact point (CONTRACT) and a square face contact has 4 points, as in the NSCD
+    engine: P = 3.5 C holds (displacement of the order of the elastic overlap), P = 4.5 C
+    separates; both in the cell and through its periodic boundary in x.
     """
     cohesion = 1e-3
     lx = 8 * A
     boxes, groups = [], {}
-    rows = {"hold_in": (0.5, 2 * A), "break_in": (2.0, 2 * A), "hold_wrap": (0.5, 0.0), "break_wrap": (2.0, 0.0)}
+    rows = {"hold_in": (3.5, 2 * A), "break_in": (4.5, 2 * A), "hold_wrap": (3.5, 0.0), "break_wrap": (4.5, 0.0)}
     for k, (name, (factor, x_pulled)) in enumerate(rows.items()):
         y = 3 * A * k
         x_base = x_pulled - A if x_pulled > 0 else lx - A
@@ -183,9 +184,33 @@ def test_cohesion_holds_below_threshold_and_lets_go_above_also_through_the_bound
                      "monitor": "break_wrap"}}
     r = run_scene(tmp_path, boxes, ["base", *rows], scene, lx=lx, ly=12 * A, periodic_x=True)
     moved = final_snapshot(r)["position"][1::2, 0] - r.snapshots[0][1]["position"][1::2, 0]
-    elastic = 2 * cohesion / (YOUNG * A)
+    elastic = 4 * cohesion / (YOUNG * A)      # the overlap the 4 points' cohesion presses in
     for name, dx in zip(rows, moved):
         if name.startswith("hold"):
             assert abs(dx) < 2 * elastic, (name, dx)
         else:
             assert dx > 0.1 * A, (name, dx)
+
+
+@pytest.mark.parametrize("restitution", [0.3, 0.7])
+def test_dropped_box_rebounds_with_the_restitution(tmp_path, restitution):
+    """A box dropped flat on a floor leaves it at e times its impact speed (per-contact dashpot)."""
+    drop = 1e-4
+    impact = math.sqrt(2 * G * drop)
+    fall = impact / G
+    duration = 1.6 * fall
+    boxes = [FLOOR, box_at(-0.0005, -0.0005, drop, "box")]
+    scene = {"physics": {"gravity": [0.0, 0.0, -G], "density": DENSITY, "friction": 0.3,
+                         "restitution": restitution},
+             "groups": {"floor": {"motion": "fixed"}, "box": {"motion": "free"}},
+             "run": {"duration": duration, "series_interval": 2e-6, "monitor": "box"},
+             "yade": {"time_step_safety": 0.05}}
+    r = run_scene(tmp_path, boxes, ["floor", "box"], scene, name=f"drop{restitution}")
+    t, vz, fz = r.series["time"], r.series["velocity"][:, 2], r.series["force"][:, 2]
+    hit = np.flatnonzero(fz > 0)
+    assert len(hit) > 5, "the box never touched the floor"
+    before, after = vz[hit[0] - 1], vz[hit[-1] + 1]
+    # gravity's share over the sample intervals either side of the contact
+    dt_row = t[1] - t[0]
+    assert before == pytest.approx(-impact, rel=0.01, abs=2 * G * dt_row)
+    assert after / -before == pytest.approx(restitution, rel=0.03, abs=G * dt_row / impact)

@@ -199,3 +199,101 @@ def cohesion_state(in_contact, touched_prev, gap_prev, v_normal, dt, gap_toleran
     gap = np.where(in_contact, 0.0, gap_prev + v_normal * dt)
     touched = in_contact | (touched_prev & (gap <= gap_tolerance))
     return touched, np.where(touched, np.maximum(gap, 0.0), 0.0)
+
+
+# Contact points of one pair as the NSCD narrow phase keeps them (solver/narrowphase.py): at most
+# this many, the vertices of the clipped contact polygon reduced to 4.
+MAX_CONTACT_POINTS = 4
+# Vertices within this fraction of the smaller body size of a body's extreme plane along the
+# normal form its contact feature: the NSCD engine's default alert distance (5% of the smallest
+# grain), within which it keeps clipped points.
+FEATURE_TOLERANCE = 0.05
+
+
+def _hull_2d(points, tolerance):
+    """Convex hull of (k, 2) points, counter-clockwise, vertices closer than ``tolerance`` merged.
+
+    Returns (h, 2): one row for a point, two for a segment, three or more for a polygon.
+    """
+    order = np.lexsort((points[:, 1], points[:, 0]))
+    pts = points[order]
+
+    def half(seq):
+        chain = []
+        for p in seq:
+            while len(chain) >= 2:
+                a, b = chain[-2], chain[-1]
+                turn = (b[0] - a[0]) * (p[1] - a[1]) - (b[1] - a[1]) * (p[0] - a[0])
+                # drop b when a-b-p turns clockwise or b is within tolerance of the line a-p
+                if turn <= tolerance * math.hypot(p[0] - a[0], p[1] - a[1]):
+                    chain.pop()
+                else:
+                    break
+            chain.append(p)
+        return chain
+
+    lower, upper = half(pts), half(pts[::-1])
+    hull = np.array(lower[:-1] + upper[:-1]) if len(pts) > 1 else pts
+    if len(hull) == 0 or np.ptp(pts, axis=0).max() <= tolerance:
+        return pts[:1]
+    if len(hull) < 3:
+        far = np.argmax(np.linalg.norm(pts - pts[0], axis=1))
+        near = np.argmax(np.linalg.norm(pts - pts[far], axis=1))
+        return pts[[near, far]]
+    return hull
+
+
+def _clip_polygon(subject, clip):
+    """Sutherland-Hodgman: the part of ``subject`` (k, 2), a convex polygon (k >= 3) or a segment
+    (k = 2), inside the convex counter-clockwise polygon ``clip``. Returns (j, 2)."""
+    out = subject
+    for i in range(len(clip)):
+        if len(out) == 0:
+            break
+        a, edge = clip[i], clip[(i + 1) % len(clip)] - clip[i]
+        side = edge[0] * (out[:, 1] - a[1]) - edge[1] * (out[:, 0] - a[0])   # >= 0: inside
+        # a polygon's edges close the loop; a segment has its one edge
+        edges = range(len(out)) if len(out) > 2 else range(len(out) - 1)
+        kept = [out[0]] if len(out) <= 2 and side[0] >= 0 else []
+        for k in edges:
+            j = (k + 1) % len(out)
+            if (side[k] >= 0) != (side[j] >= 0):
+                kept.append(out[k] + (out[j] - out[k]) * (side[k] / (side[k] - side[j])))
+            if side[j] >= 0 and (len(out) > 2 or j > 0):
+                kept.append(out[j])
+        out = np.array(kept).reshape(-1, 2)
+    return out
+
+
+def contact_point_count(vertices_a, vertices_b, normal, tolerance):
+    """How many contact points the NSCD engine would give this pair: 1 to 4 (issue 3, cohesion).
+
+    vertices_a, vertices_b : (k, 3) m, world coordinates of the two convex bodies (B with its
+    periodic shift); normal : (3,) unit, from A to B; tolerance : m, the feature thickness
+    (``FEATURE_TOLERANCE`` x the smaller body size).
+    The contact feature of A is its vertices within ``tolerance`` of its farthest plane along
+    ``normal``, that of B within ``tolerance`` of its nearest; each is a vertex, an edge or a
+    face. Projected on the tangent plane, the two features intersect in a point, a segment or a
+    polygon: 1 point (vertex-face, edge-edge), 2 (edge-face) or the polygon's vertex count,
+    capped at ``MAX_CONTACT_POINTS`` as the NSCD narrow phase reduces its clipped polygon.
+    """
+    n = normal / np.linalg.norm(normal)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    u = np.cross(n, helper)
+    u /= np.linalg.norm(u)
+    basis = np.stack([u, np.cross(n, u)], axis=1)
+    height_a, height_b = vertices_a @ n, vertices_b @ n
+    feature_a = vertices_a[height_a >= height_a.max() - tolerance] @ basis
+    feature_b = vertices_b[height_b <= height_b.min() + tolerance] @ basis
+    # merge what the narrow phase could not tell apart (a thousandth of the feature tolerance)
+    merge = 1e-3 * tolerance
+    hull_a, hull_b = _hull_2d(feature_a, merge), _hull_2d(feature_b, merge)
+    if len(hull_a) < len(hull_b):
+        hull_a, hull_b = hull_b, hull_a
+    if len(hull_a) < 3 or len(hull_b) == 1:
+        # vertex against anything, or edge against edge: one point
+        return 1
+    points = _clip_polygon(hull_b, hull_a)
+    if len(points) == 0:
+        return 1
+    return int(min(len(_hull_2d(points, merge)), MAX_CONTACT_POINTS))

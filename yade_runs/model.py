@@ -17,7 +17,8 @@ size d = V^(1/3) pressed on a face of its own size has the linear stiffness ``k 
 critical step is ``2 sqrt(m / k)``; the run takes ``time_step_safety`` times the smallest of these.
 
 Damping (restitution). e > 0: per-contact viscous damping ``c = 2 zeta(e) sqrt(k m_eff)`` with
-``zeta = -ln e / sqrt(pi^2 + ln^2 e)`` (the restitution of one linear spring-dashpot impact).
+zeta(e) the damping ratio of a linear spring-dashpot impact of restitution e whose total force
+never pulls (the contact lets go when it reaches zero; :func:`restitution_without_tension`).
 e = 0: stiffness-proportional damping ``c = beta k`` with ``beta`` = OVERDAMPING times the
 largest unit's critical step, which overdamps the slowest mode (a heavy block on its contacts)
 and every lighter one; tangentially ``c_t = beta kt``; ``contact_law.solve_damping`` integrates it implicitly, so the step stays at the
@@ -135,6 +136,8 @@ class Plan:
     verlet_distance: float        # m
     n_steps: int
     log: list = field(default_factory=list)   # lines worth printing at start
+    density_factor: float = 1.0   # (1 - shrink)^-3: the shrunk bodies keep the sample's masses
+    length_unit: float = 1.0      # m per YADE length unit
 
 
 def check_body(sample_path, i, vertices):
@@ -150,14 +153,44 @@ def check_body(sample_path, i, vertices):
                           f"body {i} has coplanar vertices (YADE's polyhedra crash on flat bodies)")
 
 
+def restitution_without_tension(zeta):
+    """Restitution of a linear spring-dashpot impact whose total force is never attractive.
+
+    The project's step caps the dashpot so that elastic plus viscous normal force stays >= 0;
+    the contact then lets go when ``k x + c v = 0``, before the overlap is back to zero, and the
+    body leaves with that velocity (Schwager and Poeschel, Phys. Rev. E 75, 051304, 2007). In
+    units of the undamped frequency: x'' + 2 zeta x' + x = 0, x(0) = 0, x'(0) = 1.
+    """
+    if zeta <= 0.0:
+        return 1.0
+    if abs(zeta - 1.0) < 1e-9:
+        zeta = 1.0 + 1e-9       # the critical case as the limit of the overdamped one
+    if zeta < 1.0:
+        wd = math.sqrt(1.0 - zeta ** 2)
+        # first root of (1 - 2 zeta^2) sin(theta) / wd + 2 zeta cos(theta), theta = wd t
+        theta = math.pi - math.atan2(2.0 * zeta * wd, 1.0 - 2.0 * zeta ** 2)
+        t = theta / wd
+        return math.exp(-zeta * t) * (zeta * math.sin(theta) / wd - math.cos(theta))
+    root = math.sqrt(zeta ** 2 - 1.0)
+    r1, r2 = -zeta + root, -zeta - root          # r1 r2 = 1, so 1 + 2 zeta r = -r^2
+    t = 2.0 * math.log(r2 / r1) / (r1 - r2)
+    return -(r1 * math.exp(r1 * t) - r2 * math.exp(r2 * t)) / (r1 - r2)
+
+
 def zeta_from_restitution(e):
-    """Damping ratio of a linear spring-dashpot impact that rebounds with restitution ``e``."""
+    """Damping ratio that gives restitution ``e`` to a no-tension linear impact (bisection on
+    :func:`restitution_without_tension`, which decreases from 1 at zeta = 0 towards 0)."""
     if e >= 1.0:
         return 0.0
     if e <= 0.0:
         return math.inf
-    log_e = math.log(e)
-    return -log_e / math.sqrt(math.pi ** 2 + log_e ** 2)
+    lo, hi = 0.0, 1.0
+    while restitution_without_tension(hi) > e:
+        hi *= 2.0
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if restitution_without_tension(mid) > e else (lo, mid)
+    return 0.5 * (lo + hi)
 
 
 def _blocked_letters(dofs):
@@ -197,8 +230,9 @@ def build_plan(scene, sample, scene_path="<scene>"):
     body_group = [id_to_name[int(g)] for g in sample.group]
     groups = scene["groups"]
     body_motion = [groups[name]["motion"] for name in body_group]
-    body_density = np.array([groups[name].get("density", physics["density"]) for name in body_group],
-                            dtype=np.float64)
+    density_factor = (1.0 - yade["shrink"]) ** -3
+    body_density = density_factor * np.array([groups[name].get("density", physics["density"])
+                                              for name in body_group], dtype=np.float64)
     body_size = np.cbrt(sample.volume)
 
     units, body_unit = [], np.full(n_body, -1, dtype=np.int64)
@@ -221,7 +255,9 @@ def build_plan(scene, sample, scene_path="<scene>"):
     if not units:
         raise FormatError(scene_path, "groups", "every group is fixed: nothing to simulate")
 
-    length = yade["stiffness_length"] or float(np.median(body_size))
+    median_size = float(np.median(body_size))
+    length = yade["stiffness_length"] or median_size
+    length_unit = yade["length_unit"] or 10.0 ** round(math.log10(median_size))
     kn_volumetric = yade["young"] / length
     masses = np.array([u.mass for u in units])
     stiffness = np.array([kn_volumetric * u.size ** 2 for u in units])
@@ -229,6 +265,8 @@ def build_plan(scene, sample, scene_path="<scene>"):
     dt_auto = yade["time_step_safety"] * float(critical.min())
     log = [f"periodic cell repeated {nx} x {ny}: YADE's collider needs bodies under half the period"] \
         if nx * ny > 1 else []
+    log += [f"length unit in YADE: {length_unit:.4g} m (its polyhedra tolerances are absolute: "
+            f"2e-11 units in-out, intersection vertices merged within 3e-10 units)"]
     log += [f"stiffness: E = {yade['young']:.4g} Pa over L = {length:.4g} m -> kn = {kn_volumetric:.4g} N/m^3",
            f"time step: critical 2 sqrt(m/k) of the lightest unit {critical.min():.4g} s "
            f"(PWaveTimeStep() does not handle polyhedra)"]
@@ -251,7 +289,8 @@ def build_plan(scene, sample, scene_path="<scene>"):
     return Plan(scene=scene, sample=sample, n_body=original.n_body, tile_offsets=tile_offsets, body_group=body_group, body_motion=body_motion, body_density=body_density,
                 body_size=body_size, units=units, body_unit=body_unit, stiffness_length=length,
                 kn_volumetric=kn_volumetric, time_step=dt, critical_steps=critical, beta=beta, zeta=zeta,
-                verlet_distance=yade["verlet_factor"] * float(body_size.min()), n_steps=n_steps, log=log)
+                verlet_distance=yade["verlet_factor"] * float(body_size.min()), n_steps=n_steps, log=log,
+                density_factor=density_factor, length_unit=length_unit)
 
 
 def contact_coefficients(plan, body_a, body_b, unit_mass_pad):

@@ -29,7 +29,7 @@ if REPO_ROOT not in sys.path:
 import numpy as np  # noqa: E402
 
 import yade  # noqa: E402
-from yade import polyhedra_utils  # noqa: E402
+from yade import log, polyhedra_utils  # noqa: E402
 from yade.wrapper import (O, ForceResetter, InsertionSortCollider, Bo1_Polyhedra_Aabb,  # noqa: E402
                           InteractionLoop, Ig2_Polyhedra_Polyhedra_PolyhedraGeom,
                           Ip2_PolyhedraMat_PolyhedraMat_PolyhedraPhys,
@@ -43,9 +43,10 @@ from yade_runs import contact_law, model  # noqa: E402
 # Interactions whose geometry reports less than this equivalent depth carry no force (the
 # threshold of YADE's own Law2_PolyhedraGeom_PolyhedraPhys_Volumetric).
 YADE_DEPTH_THRESHOLD = 1e-18
-# Step 0 with cohesion: bodies are scaled by this factor in the geometry functor so that faces
-# shared at exactly zero overlap (Voronoi neighbours) meet and become cohesive contacts.
-TOUCH_DETECTION_FACTOR = 1.0 + 1e-6
+# Step 0 with cohesion: bodies are scaled by 1 + this + 2 yade.shrink in the geometry functor so
+# that faces shared at zero overlap (Voronoi neighbours, opened by the shrink) meet and become
+# cohesive contacts.
+TOUCH_DETECTION_MARGIN = 1e-6
 # A cohesive pair that has touched lets go once it has opened by this fraction of the smallest
 # grain size beyond zero overlap.
 COHESION_GAP_FRACTION = 1e-4
@@ -87,6 +88,7 @@ class Run:
         # self.sample is what YADE builds (the scene's sample, or its periodic tiling);
         # results describe the first plan.n_body bodies, the scene's own.
         self.plan, self.sample, self.original = plan, plan.sample, sample
+        self.gravity = np.array(plan.scene["physics"]["gravity"], dtype=np.float64)
         self.n_tile = len(plan.tile_offsets)
         self.scene = plan.scene
         self.project_step = self.scene["yade"]["contact_step"] == "project"
@@ -111,28 +113,40 @@ class Run:
         plan, sample, scene = self.plan, self.sample, self.scene
         physics, yade_block = scene["physics"], scene["yade"]
         O.reset()
-        lo, hi = sample.vertices.min(axis=0), sample.vertices.max(axis=0)
+        # YADE works in its own length unit (plan.length_unit m): its polyhedra tolerances are
+        # absolute lengths made for bodies of size ~1 (see model.py). Lengths are multiplied by
+        # `scale` going in and divided coming out; mass and time are unchanged, so forces scale
+        # like lengths and torques and inertias like their square.
+        self.scale = scale = 1.0 / plan.length_unit
+        # do_intersect() warns "Unhandled switch case:0" for every pair that overlapped at the
+        # last step and whose old contact point is no longer inside both (its switch has no case
+        # for "no separating plane known"); it then runs the full test, as it should. Thousands
+        # a second on a sheared sample: silenced, errors still shown.
+        log.setLevel("Polyhedra_support.cpp", log.ERROR)
+        lo, hi = scale * sample.vertices.min(axis=0), scale * sample.vertices.max(axis=0)
         extent = hi - lo
         # Non-periodic directions (and z) get a period three times the extent: no image meets.
-        size = [sample.lx if sample.periodic_x else 3 * extent[0],
-                sample.ly if sample.periodic_y else 3 * extent[1], 3 * extent[2]]
+        size = [scale * sample.lx if sample.periodic_x else 3 * extent[0],
+                scale * sample.ly if sample.periodic_y else 3 * extent[1], 3 * extent[2]]
         self.periodic = sample.periodic_x or sample.periodic_y
         if self.periodic:
             O.periodic = True
             O.cell.setBox(*size)
-        young = 2.0 * plan.kn_volumetric     # kn = young_a young_b / (young_a + young_b) = E / L
+        # kn = young_a young_b / (young_a + young_b) = E / L; F = kn V: kn in YADE units is kn / scale^2
+        young = 2.0 * plan.kn_volumetric / scale ** 2
         friction_angle = 0.0 if self.project_step else math.atan(physics["friction"])
         materials = {}
         for name, g in scene["groups"].items():
             mat = PolyhedraMat(young=young, poisson=yade_block["poisson"], frictionAngle=friction_angle,
-                               density=g.get("density", physics["density"]), label=f"mat_{name}")
+                               density=plan.density_factor * g.get("density", physics["density"]) / scale ** 3,
+                               label=f"mat_{name}")
             O.materials.append(mat)
             materials[name] = mat
         n_body = sample.n_body
         self.body_id = np.full(n_body, -1, dtype=np.int64)
         shapes = {}
         for i in range(n_body):
-            verts = [tuple(v) for v in sample.body_vertices(i)]
+            verts = [tuple(v) for v in scale * sample.body_vertices(i)]
             fixed = plan.body_motion[i] == "fixed"
             shapes[i] = polyhedra_utils.polyhedra(materials[plan.body_group[i]], v=verts, fixed=fixed)
         self.unit_id = np.zeros(len(plan.units), dtype=np.int64)
@@ -162,7 +176,7 @@ class Run:
             state.blockedDOFs = unit.blocked
             g = scene["groups"][unit.group]
             if "initial_velocity" in g:
-                state.vel = Vector3(*g["initial_velocity"])
+                state.vel = Vector3(*(scale * np.array(g["initial_velocity"], dtype=np.float64)))
             if "initial_angular_velocity" in g:
                 set_angular_velocity(state, np.array(g["initial_angular_velocity"], dtype=np.float64))
         self.apply_imposed(0.0)
@@ -171,7 +185,7 @@ class Run:
         self.unit_states = unit_states
         self.unit_mass = np.array([s.mass for s in unit_states])
         self.unit_mass_pad = np.append(self.unit_mass, np.inf)
-        self.unit_inertia = vectors([s.inertia for s in unit_states])
+        self.unit_inertia = vectors([s.inertia for s in unit_states]) / scale ** 2
         self.inv_mass_pad = np.zeros((n_unit + 1, 3))
         self.inv_mass_pad[:n_unit] = 1.0 / self.unit_mass[:, None]
         self.rot_blocked = np.zeros((n_unit, 3), dtype=bool)
@@ -190,20 +204,19 @@ class Run:
         self.single_ids = [int(self.unit_id[u]) for u in self.single_units]
         body_states = [O.bodies[int(i)].state for i in self.body_id]
         self.body_states = body_states
-        self.position0 = vectors([s.pos for s in body_states])
+        self.position0 = vectors([s.pos for s in body_states]) / scale
         self.orientation0 = [s.ori for s in body_states]
-        self.gravity = np.array(physics["gravity"], dtype=np.float64)
         self.geometry = Ig2_Polyhedra_Polyhedra_PolyhedraGeom(label="geometry")
         cohesion_first = self.project_step and physics["cohesion"] > 0
         if cohesion_first:
-            self.geometry.interactionDetectionFactor = TOUCH_DETECTION_FACTOR
+            self.geometry.interactionDetectionFactor = 1.0 + TOUCH_DETECTION_MARGIN + 2.0 * yade_block["shrink"]
         O.engines = [
             ForceResetter(),
-            InsertionSortCollider([Bo1_Polyhedra_Aabb()], verletDist=plan.verlet_distance),
+            InsertionSortCollider([Bo1_Polyhedra_Aabb()], verletDist=scale * plan.verlet_distance),
             InteractionLoop([self.geometry], [Ip2_PolyhedraMat_PolyhedraMat_PolyhedraPhys()],
                             [Law2_PolyhedraGeom_PolyhedraPhys_Volumetric()]),
             PyRunner(iterPeriod=1, initRun=True, command="_tribo_yade_step()"),
-            NewtonIntegrator(gravity=Vector3(*physics["gravity"]), damping=yade_block["damping"]),
+            NewtonIntegrator(gravity=Vector3(*(scale * self.gravity)), damping=yade_block["damping"]),
         ]
         O.dt = plan.time_step
         self.gap_tolerance = COHESION_GAP_FRACTION * float(plan.body_size.min())
@@ -211,6 +224,10 @@ class Run:
         self.ft_prev = np.zeros((1, 3))
         self.gap_prev = np.zeros(1)
         self.touched_prev = np.zeros(1, dtype=bool)
+        self.points_prev = np.zeros(1, dtype=np.int64)
+        # each body's vertices in its YADE frame (principal axes about the centroid), for the
+        # contact point count of cohesive pairs
+        self.local_vertices = [vectors(O.bodies[int(bid)].shape.v) / scale for bid in self.body_id]
         self.normal_prev = np.zeros((1, 3))
         self.lam_prev = np.zeros((1, 3))
         self.monitor = self.scene["run"]["monitor"]
@@ -231,7 +248,7 @@ class Run:
                     angvel[DOF_INDEX[dof]] = value
                     rotation = True
                 else:
-                    vel[DOF_INDEX[dof]] = value
+                    vel[DOF_INDEX[dof]] = self.scale * value
             state.vel = vel
             if rotation:
                 set_angular_velocity(state, angvel)
@@ -247,8 +264,8 @@ class Run:
                 (torque if dof.startswith("r") else force)[u, DOF_INDEX[dof]] = value
             if unit.applied:
                 uid = int(self.unit_id[u])
-                O.forces.addF(uid, Vector3(*force[u]))
-                O.forces.addT(uid, Vector3(*torque[u]))
+                O.forces.addF(uid, Vector3(*(self.scale * force[u])))
+                O.forces.addT(uid, Vector3(*(self.scale ** 2 * torque[u])))
         return force, torque
 
     # ------------------------------------------------------------------ the step
@@ -257,16 +274,16 @@ class Run:
         m = len(rows)
         ids = np.array([(r[0], r[1]) for r in rows], dtype=np.int64).reshape(m, 2)
         cell = vectors([r[2] for r in rows])
-        cp = vectors([r[3].contactPoint for r in rows])
+        cp = vectors([r[3].contactPoint for r in rows]) / self.scale
         normal = vectors([r[3].normal for r in rows])
         depth = np.array([r[3].equivalentPenetrationDepth for r in rows], dtype=np.float64)
         volume = np.array([r[3].penetrationVolume for r in rows], dtype=np.float64)
-        fn_vec = vectors([r[4].normalForce for r in rows])
+        fn_vec = vectors([r[4].normalForce for r in rows]) / self.scale
         if self.project_step:
             fs_vec = np.zeros((m, 3))
         else:
-            fs_vec = vectors([r[4].shearForce for r in rows])
-        shift = cell * (np.array(O.cell.size) if self.periodic else 0.0)
+            fs_vec = vectors([r[4].shearForce for r in rows]) / self.scale
+        shift = cell * (np.array(O.cell.size) / self.scale if self.periodic else 0.0)
         in_contact = (depth > YADE_DEPTH_THRESHOLD) & (volume > 0)
         return ids, shift, cp, normal, in_contact, fn_vec, fs_vec
 
@@ -287,11 +304,11 @@ class Run:
         if O.iter == 1 and self.geometry.interactionDetectionFactor != 1.0:
             self.geometry.interactionDetectionFactor = 1.0
         self.apply_imposed(t + 0.5 * dt)
-        applied_f, applied_t = self.apply_forces(t)
+        self.apply_forces(t)
         record_row = t >= self.next_row - 0.5 * dt
         record_snap = bool(self.snapshot_times) and t >= self.snapshot_times[0] - 0.5 * dt
         if self.project_step:
-            force_b = self.project_contact_step(dt, applied_f, applied_t)
+            force_b = self.project_contact_step(dt)
         elif record_row:
             ids, shift, cp, normal, in_contact, fn_vec, fs_vec = self.gather_contacts()
             self.monitor_force(ids, fn_vec + fs_vec)
@@ -303,7 +320,7 @@ class Run:
             self.record_snapshot(t)
             self.snapshot_times.pop(0)
 
-    def project_contact_step(self, dt, applied_f, applied_t):
+    def project_contact_step(self, dt):
         plan, physics = self.plan, self.scene["physics"]
         ids, shift, cp, normal, in_contact, fn_vec, _ = self.gather_contacts()
         m = len(ids)
@@ -324,8 +341,8 @@ class Run:
         pos = np.zeros((n_unit + 1, 3))
         vel = np.zeros((n_unit + 1, 3))
         angvel = np.zeros((n_unit + 1, 3))
-        pos[:n_unit] = vectors([s.pos for s in states])
-        vel[:n_unit] = vectors([s.vel for s in states])
+        pos[:n_unit] = vectors([s.pos for s in states]) / self.scale
+        vel[:n_unit] = vectors([s.vel for s in states]) / self.scale
         angvel[:n_unit] = vectors([s.angVel for s in states])
         quat = np.array([tuple(s.ori) for s in states], dtype=np.float64).reshape(n_unit, 4)
         rot = quaternion_matrices(quat)
@@ -350,8 +367,10 @@ class Run:
             touched, gap = contact_law.cohesion_state(
                 in_contact, self.touched_prev[prev], self.gap_prev[prev], v_normal, dt, self.gap_tolerance)
             touched &= in_contact | (prev >= 0)
+            points = self.contact_points(touched, prev, body_a, body_b, shift, normal)
         else:
             touched, gap = np.zeros(m, dtype=bool), np.zeros(m)
+            points = np.zeros(m, dtype=np.int64)
         fe = np.where(in_contact, np.linalg.norm(fn_vec, axis=1), 0.0)
         kn, kt, c = model.contact_coefficients(plan, body_a, body_b, self.unit_mass_pad)
         c = np.where(in_contact, c, 0.0)
@@ -366,11 +385,12 @@ class Run:
         if np.any(through):
             np.add.at(torque_fix, unit_b[through], -contact_law.cross(shift[through], fn_vec[through]))
         torque_fix[-1] = 0.0
+        # O.forces already holds the applied forces (apply_forces ran first this step); gravity
+        # is NewtonIntegrator's, added later, so it is added here.
         force_o, torque_o = self.unit_forces(pos)
-        force_o[:n_unit] += applied_f + self.unit_mass[:, None] * self.gravity
-        torque_o[:n_unit] += applied_t
+        force_o[:n_unit] += self.unit_mass[:, None] * self.gravity
         torque_o += torque_fix
-        coh_force = -(cohesion * touched)[:, None] * normal
+        coh_force = -(cohesion * points * touched)[:, None] * normal
         f_coh, t_coh = contact_law.apply_jacobian_transpose(coh_force, unit_a, unit_b, lever_a, lever_b,
                                                             n_unit + 1)
         vel_free = vel + dt * self.inv_mass_pad * (force_o + f_coh)
@@ -399,27 +419,50 @@ class Run:
         t_units += torque_fix
         for u in np.flatnonzero(np.any(f_units[:n_unit] != 0, axis=1) | np.any(t_units[:n_unit] != 0, axis=1)):
             uid = int(self.unit_id[u])
-            O.forces.addF(uid, Vector3(*f_units[u]))
-            O.forces.addT(uid, Vector3(*t_units[u]))
+            O.forces.addF(uid, Vector3(*(self.scale * f_units[u])))
+            O.forces.addT(uid, Vector3(*(self.scale ** 2 * t_units[u])))
 
         self.monitor_force(ids, fn_vec + force_b)
         self.keys_prev = {k: r for r, k in enumerate(keys)}
         self.ft_prev, self.gap_prev, self.touched_prev = ft, np.append(gap, 0.0), np.append(touched, False)
         self.normal_prev = normal
         self.lam_prev = lam
+        self.points_prev = np.append(points, 0)
         return force_b
+
+    def contact_points(self, touched, prev, body_a, body_b, shift, normal):
+        """(m,) int64: contact points of each cohesive pair, counted as the NSCD engine keeps them.
+
+        ``physics.cohesion`` is a force per contact point (CONTRACT); YADE has one interaction
+        per pair, so a pair gets ``points x cohesion``. The count (1 to 4: vertex, edge, face
+        contact) is taken when the pair starts carrying cohesion and kept while it does.
+        """
+        points = np.where(touched, self.points_prev[prev], 0)
+        for k in np.flatnonzero(touched & (points == 0)):
+            a, b = int(body_a[k]), int(body_b[k])
+            size = min(self.plan.body_size[a], self.plan.body_size[b])
+            points[k] = contact_law.contact_point_count(
+                self.world_vertices(a), self.world_vertices(b) + shift[k], normal[k],
+                contact_law.FEATURE_TOLERANCE * size)
+        return points
+
+    def world_vertices(self, body):
+        """(k, 3) m, the vertices of sample body ``body`` where YADE has it now."""
+        state = self.body_states[body]
+        rot = quaternion_matrices(np.array([tuple(state.ori)], dtype=np.float64))[0]
+        return np.array(tuple(state.pos)) / self.scale + self.local_vertices[body] @ rot.T
 
     def unit_forces(self, pos):
         """Forces and torques YADE has put on each unit so far this step, (n_unit + 1, 3) each."""
         n_unit = len(self.plan.units)
         force, torque = np.zeros((n_unit + 1, 3)), np.zeros((n_unit + 1, 3))
         if len(self.single_ids):
-            force[self.single_units] = vectors([O.forces.f(i) for i in self.single_ids])
-            torque[self.single_units] = vectors([O.forces.t(i) for i in self.single_ids])
+            force[self.single_units] = vectors([O.forces.f(i) for i in self.single_ids]) / self.scale
+            torque[self.single_units] = vectors([O.forces.t(i) for i in self.single_ids]) / self.scale ** 2
         for u, member_ids in self.clump_members:
-            f = vectors([O.forces.f(i) for i in member_ids])
-            t = vectors([O.forces.t(i) for i in member_ids])
-            p = vectors([O.bodies[i].state.pos for i in member_ids])
+            f = vectors([O.forces.f(i) for i in member_ids]) / self.scale
+            t = vectors([O.forces.t(i) for i in member_ids]) / self.scale ** 2
+            p = vectors([O.bodies[i].state.pos for i in member_ids]) / self.scale
             force[u] = f.sum(axis=0)
             torque[u] = t.sum(axis=0) + contact_law.cross(p - pos[u], f).sum(axis=0)
         return force, torque
@@ -440,13 +483,13 @@ class Run:
         if self.monitor_units:
             us = self.monitor_units
             mass = self.unit_mass[us]
-            p = vectors([self.unit_states[u].pos for u in us])
-            v = vectors([self.unit_states[u].vel for u in us])
+            p = vectors([self.unit_states[u].pos for u in us]) / self.scale
+            v = vectors([self.unit_states[u].vel for u in us]) / self.scale
             return mass @ p / mass.sum() - self.plan.tile_offsets.mean(axis=0), mass @ v / mass.sum()
         members = np.flatnonzero(self.body_in_group[self.monitor])
         volume = self.sample.volume[members]
-        p = vectors([self.body_states[b].pos for b in members])
-        v = vectors([self.body_states[b].vel for b in members])
+        p = vectors([self.body_states[b].pos for b in members]) / self.scale
+        v = vectors([self.body_states[b].vel for b in members]) / self.scale
         return volume @ p / volume.sum() - self.plan.tile_offsets.mean(axis=0), volume @ v / volume.sum()
 
     def record_row(self, t):
@@ -458,9 +501,9 @@ class Run:
     def record_snapshot(self, t):
         n = self.plan.n_body
         states = self.body_states[:n]
-        pos = vectors([s.pos for s in states])
+        pos = vectors([s.pos for s in states]) / self.scale
         position = self.original.centroid + (pos - self.position0[:n])
-        velocity = vectors([s.vel for s in states])
+        velocity = vectors([s.vel for s in states]) / self.scale
         angular = vectors([s.angVel for s in states])
         rel = [s.ori * q0.conjugate() for s, q0 in zip(states, self.orientation0)]
         xyzw = np.array([tuple(q) for q in rel], dtype=np.float64).reshape(len(states), 4)
