@@ -16,7 +16,7 @@ cases (Alart & Curnier 1991; De Saxce & Feng 1991; the enumeration of Siconos's
    Writing ``s = (cos t, sin t)`` and eliminating ``r_N = -q_N / (W_NN - mu W_NT . s)`` leaves
    one scalar equation ``f(t) = G(s) x s = 0``, a trigonometric polynomial of degree 2 (at most
    four roots, the quartic of the enumerative solver), with ``G(s) = g0 + B s = A(s) u_T``.
-   Roots are found by Newton from the previous sliding direction first (continuation keeps Gauss-
+   Roots are found by Halley's iteration from the previous sliding direction first (continuation keeps Gauss-
    Seidel iterates smooth when the local solution is not unique), else by a scan of ``f`` on
    ``N_SCAN`` angles and a safeguarded Newton in every bracket.
 
@@ -128,24 +128,29 @@ def _slide_candidate(c, s, w00, w01, w02, q0, g01, g02, b11, b12, b21, b22, mu, 
 
 @jit
 def _newton_unit(c, s, a1, b1, k_cs, k_ss, k_cc, iterations):
-    """Newton on the slide function from the unit direction (c, s), rotating the vector itself
-    (no trigonometric call: the step is small, its rotation is a short Taylor series and the
-    vector is renormalised). Returns (converged, c, s).
+    """Halley's iteration (Newton with the curvature term: cubic convergence) on the slide
+    function from the unit direction (c, s), rotating the vector itself (no trigonometric call:
+    the step is small, its rotation is a short Taylor series and the vector is renormalised).
+    Returns (converged, c, s).
 
-    Converged once the error left by the step just taken, ``|f''| step^2 / (2 |f'|)`` (Newton's
-    quadratic term), is below 1e-15 rad: a warm-started direction (Gauss-Seidel near its fixed
-    point) then costs one step instead of two."""
+    Converged once the error left by the step just taken, bounded by Halley's cubic term
+    (f2^2 / (4 f1^2) + max |f3| / (6 |f1|)) |step|^3 with fk the k-th derivative, is below
+    1e-15 rad: a warm-started direction (Gauss-Seidel near its fixed point) then costs one
+    step, a direction off by a few degrees two."""
+    # max |f3|, f3 = a1 s - b1 c - 4 k_cs cos 2t + 4 (k_cc - k_ss) sin 2t
+    bound3 = abs(a1) + abs(b1) + 4.0 * (abs(k_cs) + abs(k_cc - k_ss))
     for _ in range(iterations):
         f, df = _slide_function(c, s, a1, b1, k_cs, k_ss, k_cc)
         if f == 0.0:
             return True, c, s
-        if df == 0.0:
+        d2f = -a1 * c - b1 * s - 4.0 * k_cs * c * s + 2.0 * (k_ss - k_cc) * (c * c - s * s)
+        denominator = 2.0 * df * df - f * d2f
+        if denominator == 0.0 or df == 0.0:
             return False, c, s
-        step = -f / df
+        step = -2.0 * f * df / denominator
         if abs(step) > 0.5:
             return False, c, s
         step2 = step * step
-        d2f = -a1 * c - b1 * s - 4.0 * k_cs * c * s + 2.0 * (k_ss - k_cc) * (c * c - s * s)
         if abs(step) <= 1e-3:
             # to 1e-17 below 1e-3 rad; the norm drifts by step^6 / 720
             cos_step = 1.0 - step2 * (0.5 - step2 / 24.0)
@@ -159,7 +164,8 @@ def _newton_unit(c, s, a1, b1, k_cs, k_ss, k_cc, iterations):
             norm = 1.0 / math.sqrt(c * c + s * s)
             c *= norm
             s *= norm
-        if abs(d2f) * step2 <= 2e-15 * abs(df):
+        abs_df = abs(df)
+        if (d2f * d2f / (4.0 * abs_df) + bound3 / 6.0) * step2 * abs(step) <= 1e-15 * abs_df:
             return True, c, s
     f, df = _slide_function(c, s, a1, b1, k_cs, k_ss, k_cc)
     return abs(f) <= 1e-12 * abs(df), c, s
