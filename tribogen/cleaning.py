@@ -62,11 +62,9 @@ def aspect_ratios(cells):
             cov[:, i, j] = cov[:, j, i] = np.bincount(owner, weights=rel[:, i] * rel[:, j], minlength=cells.n_cell)
     _, vecs = np.linalg.eigh(cov)
     proj = np.einsum("ni,nij->nj", rel, vecs[owner])
-    hi = np.full((cells.n_cell, 3), -np.inf)
-    lo = np.full((cells.n_cell, 3), np.inf)
-    np.maximum.at(hi, owner, proj)
-    np.minimum.at(lo, owner, proj)
-    extent = hi - lo
+    # entries are grouped by cell (CSR): reduce each run
+    first = cells.cell_start[:-1]
+    extent = np.maximum.reduceat(proj, first, axis=0) - np.minimum.reduceat(proj, first, axis=0)
     with np.errstate(divide="ignore"):
         return np.where(extent.min(axis=1) > 0, extent.max(axis=1) / extent.min(axis=1), np.inf)
 

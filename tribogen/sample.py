@@ -32,6 +32,9 @@ from .tessellation import BlockSpec, block_seeds, ghosts_suffice, slab, voronoi_
 GROUPS = {"substrate": 0, "degradable": 1, "upper": 2}
 # Voronoi vertices closer than this fraction of d are one vertex (degenerate lattices)
 VERTEX_MERGE = 1e-9
+# the first ghost band, in d (grown by half until every kept cell is exact; 3 often left the thin
+# upper body's cells inexact, costing a second tessellation)
+GHOST_BAND = 3.5
 # the ghost band never needs to exceed a few cells; far beyond, something else is wrong
 MAX_BAND = 20.0
 # blocks go to two worker processes from this many seeds on (below, forking costs more than it saves)
@@ -54,7 +57,7 @@ def tessellate_block(block, own, group, cap, d, alpha4, progress=False, label="b
     Returns ``(cells, stats)``: the :class:`Cells` and a dict of the seed set and timings.
     """
     t0 = time.perf_counter()
-    band = min(alpha4, 3.0) * d
+    band = min(alpha4, GHOST_BAND) * d
     while True:
         seeds = with_ghosts(block, own, group, cap, band)
         if x_range is not None:

@@ -13,7 +13,7 @@ Pipeline (:func:`tessellate_block`):
    interlocked cells); the top (seeds within alpha1 d below S_z deleted, seeds added on S_z, the band
    below mirrored above S_z to close the cells); the bottom (band mirrored below S''_z: faces on
    the plane); the lateral faces (shifted copies for a periodic direction, mirror images for a
-   wall). The ghost band starts at min(alpha4, 3) d and grows until :func:`ghosts_suffice`
+   wall). The ghost band starts at min(alpha4, 3.5) d and grows until :func:`ghosts_suffice`
    proves every kept cell exact, so the cells do not depend on it.
 2. :func:`voronoi_cells` -- ``scipy.spatial.Voronoi`` of all points; the cells of the block's own
    seeds are the candidates.
