@@ -195,6 +195,27 @@ def _bracket_root(t_lo, t_hi, f_lo, a1, b1, k_cs, k_ss, k_cc, f_scale):
 
 
 @jit
+def _scan_root(k, t_lo, t_hi, f_lo, f_hi, a1, b1, k_cs, k_ss, k_cc, f_scale):
+    """Unit direction (c, s) of the root of the slide function between scan angles k - 1 and k
+    (f_lo, f_hi of opposite signs, or f_lo = 0): Halley's iteration from the end where |f| is
+    smaller, kept if it converges inside the bracket (the usual case: no trigonometric call),
+    else the bracketed Newton-bisection ``_bracket_root``."""
+    c_lo, s_lo = SCAN_COS[k - 1], SCAN_SIN[k - 1]
+    c_hi, s_hi = SCAN_COS[k], SCAN_SIN[k]
+    if f_lo == 0.0:
+        return c_lo, s_lo
+    if abs(f_lo) <= abs(f_hi):
+        converged, c, s = _newton_unit(c_lo, s_lo, a1, b1, k_cs, k_ss, k_cc, 8)
+    else:
+        converged, c, s = _newton_unit(c_hi, s_hi, a1, b1, k_cs, k_ss, k_cc, 8)
+    # inside the arc from lo to hi (shorter than pi): on the left of lo and on the right of hi
+    if converged and c_lo * s - s_lo * c >= 0.0 and c * s_hi - s * c_hi >= 0.0:
+        return c, s
+    t = _bracket_root(t_lo, t_hi, f_lo, a1, b1, k_cs, k_ss, k_cc, f_scale)
+    return math.cos(t), math.sin(t)
+
+
+@jit
 def _quartic_slide(w00, w01, w02, q0, g01, g02, b11, b12, b21, b22, mu, scale_g, a1, b1, k_cs,
                    k_ss, k_cc, f_scale, prev_c, prev_s):
     """Every root of the slide function at once: with tau = tan(t / 2), (1 + tau^2)^2 f is a
@@ -340,12 +361,11 @@ def solve_local_coulomb(w00, w01, w02, w11, w12, w22, p00, p01, p02, p11, p12, p
         t_hi = 2.0 * math.pi * k / N_SCAN
         f_hi, _ = _slide_function(SCAN_COS[k], SCAN_SIN[k], a1, b1, k_cs, k_ss, k_cc)
         if f_lo == 0.0 or (f_lo < 0.0) != (f_hi < 0.0):
-            t = t_lo if f_lo == 0.0 else _bracket_root(t_lo, t_hi, f_lo, a1, b1, k_cs, k_ss,
-                                                       k_cc, f_scale)
-            valid, n0, n1, n2 = _slide_candidate(math.cos(t), math.sin(t), w00, w01, w02, q0,
-                                                 g01, g02, b11, b12, b21, b22, mu, scale_g)
+            c, s = _scan_root(k, t_lo, t_hi, f_lo, f_hi, a1, b1, k_cs, k_ss, k_cc, f_scale)
+            valid, n0, n1, n2 = _slide_candidate(c, s, w00, w01, w02, q0, g01, g02, b11, b12,
+                                                 b21, b22, mu, scale_g)
             if valid:
-                closeness = math.cos(t) * prev_c + math.sin(t) * prev_s
+                closeness = c * prev_c + s * prev_s
                 if closeness > best:
                     best = closeness
                     out0, out1, out2 = n0, n1, n2
