@@ -73,10 +73,12 @@ def _cross(a, b, out):
 
 
 @jit
-def _plane_distances(g, s_face, s_vertex, shift_face, shift_vertex, dist):
+def _plane_distances(g, s_face, s_vertex, shift_face, shift_vertex, alert, dist):
     """dist[i, f] = signed distance of vertex i of shape s_vertex to plane f of shape s_face,
     each shape translated by its shift. Returns the face's largest min (the SAT separation) and
-    that face's index. (Scalar indexing throughout: row views cost a reference count each.)"""
+    that face's index; returns at the first face that separates by more than ``alert`` (the
+    pair is then no contact and dist is left partly filled). (Scalar indexing throughout: row
+    views cost a reference count each.)"""
     f0, f1 = g.shape_face_start[s_face], g.shape_face_start[s_face + 1]
     v0, v1 = g.shape_vertex_start[s_vertex], g.shape_vertex_start[s_vertex + 1]
     vertex = g.vertex
@@ -94,6 +96,8 @@ def _plane_distances(g, s_face, s_vertex, shift_face, shift_vertex, dist):
                 lowest = x
         if lowest > best:
             best, best_face = lowest, f
+            if best > alert:
+                break
     return best, best_face
 
 
@@ -382,10 +386,10 @@ def collide_shapes(g, sa, sb, shift, alert, scratch_buffers, out_normal, out_poi
     if dx * dx + dy * dy + dz * dz > reach * reach:
         return 0
     # face axes of a: distances of b's vertices to a's planes (dist_b), and the reverse
-    sep_a, face_a = _plane_distances(g, sa, sb, zero, shift, dist_b)
+    sep_a, face_a = _plane_distances(g, sa, sb, zero, shift, alert, dist_b)
     if sep_a > alert:
         return 0
-    sep_b, face_b = _plane_distances(g, sb, sa, shift, zero, dist_a)
+    sep_b, face_b = _plane_distances(g, sb, sa, shift, zero, alert, dist_a)
     if sep_b > alert:
         return 0
     size = min(g.shape_radius[sa], g.shape_radius[sb])
