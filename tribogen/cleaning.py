@@ -236,34 +236,39 @@ def violations(cells, spec, subset=None):
 def collapse(cells, pairs, canon, periods, scale):
     """Merge the vertices of the edges ``pairs`` (k, 2) everywhere; rebuild the cells touched.
 
-    canon : (n_vertex,) from :func:`cell_canonical_vertices`.
-    Returns ``(cells, n_degenerate, touched)``: the new cells, the number of cells flattened and
-    removed, and (n_cell,) bool the rebuilt cells.
+    canon : (n_vertex,) from :func:`cell_canonical_vertices` (or a previous collapse).
+    Returns ``(cells, n_degenerate, touched, canon)``: the new cells, the number of cells
+    flattened and removed, (n_cell,) bool the rebuilt cells, and the canonical ids after the
+    merge (a merged group takes the id of its first member), for the next pass.
     """
-    n_canon = int(canon.max()) + 1
-    ca, cb = canon[pairs[:, 0]], canon[pairs[:, 1]]
-    graph = coo_matrix((np.ones(len(ca)), (ca, cb)), shape=(n_canon, n_canon))
+    # only the canonical ids the pairs name take part: a graph over them, its components merged
+    ids, local = np.unique(canon[pairs].ravel(), return_inverse=True)
+    local = local.reshape(-1, 2)
+    k = len(ids)
+    graph = coo_matrix((np.ones(len(local)), (local[:, 0], local[:, 1])), shape=(k, k))
     _, comp = connected_components(graph, directed=False)
-    # one representative position per canonical id, then the minimal-image mean per component
-    rep_vertex = np.zeros(n_canon, dtype=np.int64)
-    rep_vertex[canon] = np.arange(len(canon))
+    # one representative position per id, then the minimal-image mean per component
+    rep_vertex = np.zeros(k, dtype=np.int64)
+    rep_vertex[local.ravel()] = pairs.ravel()
     rep = cells.vertices[rep_vertex]
     root = np.zeros(comp.max() + 1, dtype=np.int64)
-    root[comp[::-1]] = np.arange(n_canon)[::-1]
+    root[comp[::-1]] = np.arange(k)[::-1]
     rel = _minimal_image(rep - rep[root[comp]], periods)
     size = np.bincount(comp)
-    shift = np.column_stack([np.bincount(comp, weights=rel[:, k]) for k in range(3)]) / size[:, None]
-    target_rel = shift[comp]
-    displacement = target_rel - rel                   # per canonical id, same for all its images
-    moved = size[comp] > 1
-    vertices = cells.vertices + displacement[canon]
-    affected_entries = moved[canon[cells.cell_vertex]]
+    shift = np.column_stack([np.bincount(comp, weights=rel[:, j]) for j in range(3)]) / size[:, None]
+    displacement = shift[comp] - rel                  # per id, the same for all its images
+    slot = np.minimum(np.searchsorted(ids, canon), k - 1)
+    moved = (ids[slot] == canon) & (size[comp[slot]] > 1)
+    vertices = cells.vertices.copy()
+    vertices[moved] += displacement[slot[moved]]
+    new_canon = canon.copy()
+    new_canon[moved] = ids[root[comp[slot[moved]]]]
     owner = cell_of_vertex_entries(cells)
     affected = np.zeros(cells.n_cell, dtype=bool)
-    affected[owner[affected_entries]] = True
-    # members of an affected cell: one vertex per merged component
+    affected[owner[moved[cells.cell_vertex]]] = True
+    # members of an affected cell: one vertex per merged group
     idx = np.flatnonzero(affected[owner])
-    rows = np.column_stack([owner[idx], comp[canon[cells.cell_vertex[idx]]], cells.cell_vertex[idx]])
+    rows = np.column_stack([owner[idx], new_canon[cells.cell_vertex[idx]], cells.cell_vertex[idx]])
     _, first = unique_rows(rows[:, :2], return_index=True)
     rows = rows[np.sort(first)]
     rows = rows[np.lexsort((rows[:, 2], rows[:, 0]))]
@@ -275,7 +280,8 @@ def collapse(cells, pairs, canon, periods, scale):
     keep = ~affected
     keep[hulls.cell] = True
     touched = affected[keep]
-    return replace_cells(moved_cells, affected, hulls), int(affected.sum() - len(hulls.cell)), touched
+    return (replace_cells(moved_cells, affected, hulls), int(affected.sum() - len(hulls.cell)), touched,
+            new_canon)
 
 
 def replace_cells(cells, affected, hulls):
@@ -337,14 +343,17 @@ def clean_cells(cells, spec, periods, scale):
 
     cells = remove_small_and_long(cells)
     subset = None                       # after the first pass, only the cells a collapse touched
+    canon = None
     for _ in range(MAX_PASSES):
         edge_pairs, angle_pairs = violations(cells, spec, subset)
         if len(edge_pairs) == 0 and len(angle_pairs) == 0:
             break
-        canon = cell_canonical_vertices(cells, periods, IDENTITY_TOLERANCE * scale)
+        if canon is None:
+            canon = cell_canonical_vertices(cells, periods, IDENTITY_TOLERANCE * scale)
         counts["collapsed_min_edge"] += _distinct_pairs(canon[edge_pairs])
         counts["collapsed_min_angle"] += _distinct_pairs(canon[angle_pairs])
-        cells, flattened, subset = collapse(cells, np.concatenate([edge_pairs, angle_pairs]), canon, periods, scale)
+        cells, flattened, subset, canon = collapse(cells, np.concatenate([edge_pairs, angle_pairs]), canon,
+                                                   periods, scale)
         counts["removed_degenerate"] += flattened
     # collapses may leave slivers
     cells = remove_small_and_long(cells)
