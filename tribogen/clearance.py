@@ -18,6 +18,8 @@ import numpy as np
 
 from .cleaning import select_cells
 
+# the first pass pairs, in each bin, this many highest lower faces with this many lowest upper faces
+FIRST_PASS_FACES = 4
 # faces whose unit normal has |n_z| under this are vertical: their top edges belong to the faces next to them
 STEEP_FACE = 1e-3
 
@@ -200,6 +202,12 @@ def _face_bounds(start, xy, plane):
 
 
 @numba.njit(cache=True, nogil=True)
+def _kth_smallest(values, k):
+    """The k-th smallest of ``values`` (the largest when there are fewer)."""
+    return np.sort(values)[min(k, len(values)) - 1]
+
+
+@numba.njit(cache=True, nogil=True)
 def _pair_difference(fa, fb, a_start, a_xy, a_plane, b_start, b_xy, b_plane, sx, sy, poly, tmp, clip):
     """Largest (plane A - plane B) over the intersection of the projections of faces fa and fb
     (B shifted by sx, sy): (value, x, y), value -inf when they do not overlap."""
@@ -258,12 +266,10 @@ def _largest_difference(a_start, a_xy, a_plane, a_bins, a_members, b_start, b_xy
             a_cut = -np.inf
             b_cut = np.inf
             if pass_ == 0:
-                top = np.sort(np.array([a_z[a_members[i], 1] for i in range(a_bins[bin_], a_bins[bin_ + 1])]))
-                bottom = np.sort(np.array([b_z[b_members[i], 0] for i in range(b_bins[bin_], b_bins[bin_ + 1])]))
-                if len(top) == 0 or len(bottom) == 0:
+                if a_bins[bin_] == a_bins[bin_ + 1] or b_bins[bin_] == b_bins[bin_ + 1]:
                     continue
-                a_cut = top[max(0, len(top) - 4)]
-                b_cut = bottom[min(len(bottom) - 1, 3)]
+                a_cut = -_kth_smallest(-a_z[a_members[a_bins[bin_]:a_bins[bin_ + 1]], 1], FIRST_PASS_FACES)
+                b_cut = _kth_smallest(b_z[b_members[b_bins[bin_]:b_bins[bin_ + 1]], 0], FIRST_PASS_FACES)
             for ia in range(a_bins[bin_], a_bins[bin_ + 1]):
                 fa = a_members[ia]
                 if a_z[fa, 1] < a_cut:
