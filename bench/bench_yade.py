@@ -1,6 +1,6 @@
 """Benchmark of the YADE runs: steps/s and CPU us per pair per step, with and without the project's step.
 
-    .venv/bin/python bench/bench_yade.py [--grains 100 300 1000] [--steps 12 6 3] [--workdir DIR]
+    .venv/bin/python bench/bench_yade.py [--grains 100 300 1000] [--steps 20 12 6] [--workdir DIR]
 
 For each size, a shear-test sample of about that many grains is generated with tribogen (the
 tiny config with its period widened so that the grain count scales with the area) and its shear
@@ -10,8 +10,9 @@ scene is run twice in YADE for a fixed number of steps:
 - ``yade``: YADE's own law with friction (restitution 1, no cohesion: what it can do alone),
   the baseline of the ratio.
 Printed per run: bodies in YADE (periodic copies included), pairs checked and pairs overlapping
-per step, steps/s (wall), CPU us per pair per step (process CPU time / steps / pairs), the share
-of the PyRunner step, and the ratio of CPU per step against the ``yade`` baseline. The machine's
+per step, steps/s (wall), CPU us per pair per step and per overlapping contact per step
+(process CPU time / steps / pairs or contacts), the share of the PyRunner step, and the ratio of
+CPU per step against the ``yade`` baseline. The machine's
 load is printed too: wall figures are only as quiet as the machine.
 """
 import argparse
@@ -68,7 +69,7 @@ def shear_scene(workdir, sample_path, area, steps, mode):
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--grains", type=int, nargs="+", default=[100, 300, 1000])
-    parser.add_argument("--steps", type=int, nargs="+", default=[12, 6, 3],
+    parser.add_argument("--steps", type=int, nargs="+", default=[20, 12, 6],
                         help="steps per run, one per size")
     parser.add_argument("--workdir", default=None)
     args = parser.parse_args(argv)
@@ -79,7 +80,8 @@ def main(argv=None):
     os.makedirs(workdir, exist_ok=True)
     print(f"load average: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores; work files in {workdir}")
     header = (f"{'grains':>6} {'bodies':>6} {'mode':>8} {'steps':>5} {'pairs':>6} {'overlap':>7} "
-              f"{'steps/s':>8} {'CPU us/pair/step':>16} {'PyRunner %':>10} {'CPU/step vs yade':>16}")
+              f"{'steps/s':>8} {'us/pair/step':>12} {'us/contact/step':>15} {'PyRunner %':>10} "
+              f"{'CPU/step vs yade':>16}")
     print(header)
     for grains, steps in zip(args.grains, args.steps):
         sample_path, n_body, area = make_sample(workdir, grains)
@@ -101,7 +103,8 @@ def main(argv=None):
             ratio = rows[mode] / rows["yade"] if "yade" in rows else float("nan")
             print(f"{grains:>6} {bodies:>6} {mode:>8} {steps_done:>5} {pairs:>6.0f} {overlap:>7.0f} "
                   f"{steps_done / float(r.attrs['wall_seconds']):>8.2f} "
-                  f"{1e6 * cpu / steps_done / max(pairs, 1.0):>16.0f} "
+                  f"{1e6 * cpu / steps_done / max(pairs, 1.0):>12.0f} "
+                  f"{1e6 * cpu / steps_done / max(overlap, 1.0):>15.0f} "
                   f"{100 * float(r.attrs['project_step_seconds']) / float(r.attrs['wall_seconds']):>10.1f} "
                   f"{ratio:>16.2f}", flush=True)
     return 0

@@ -12,6 +12,18 @@ force ``kn * V`` for an overlap volume V, with ``kn = Ea Eb / (Ea + Eb)`` from t
 median grain size, the cube root of the body volume): the contact stress is E times the overlap
 depth over L, as for a bar of length L.
 
+Length unit. YADE 2023.02a's polyhedra code (Polyhedra_support.cpp) has absolute tolerances:
+DISTANCE_LIMIT = 2e-11 (inside tests), SIMPLIFY_LIMIT = 1e-19 and MERGE_PLANES_LIMIT = 1e-18
+(squared plane differences), a volume floor of 1e-25. Its intersection of two bodies goes through
+the dual hull, whose facets are the intersection's vertices; ``Simplify`` joins dual facets whose
+planes differ by less than 1e-19, i.e. intersection vertices closer than ~3e-10 length units.
+In metres with 10 um grains that is 3e-5 of a grain: the short edges of thin or sliver overlaps,
+which every forming contact passes through, get joined in chains until a facet meets itself; CGAL's
+``join_facet`` / ``erase_center_vertex`` on such an edge corrupt the halfedge structure and loop
+forever or free memory still in use (the hang in ``yade::Simplify``, and the malloc aborts). So
+YADE gets lengths in ``length_unit`` (default: the power of ten nearest the median grain size),
+where the same tolerances are ~1e-10 of a grain, as they were made for; mass and time unchanged.
+
 Time step (YADE's ``PWaveTimeStep()`` returns 1.0 for polyhedra, fault 4). A unit of mass m and
 size d = V^(1/3) pressed on a face of its own size has the linear stiffness ``k = E d^2 / L``; its
 critical step is ``2 sqrt(m / k)``; the run takes ``time_step_safety`` times the smallest of these.
