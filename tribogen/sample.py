@@ -5,6 +5,9 @@ CONTRACT's sample file; :func:`generate_file` writes them. Random draws come fro
 ``numpy.random.default_rng(seed)`` in a fixed order (S_z, S'_z, the upper surface, the lower
 seeds, the upper seeds), all before the tessellation, so the same seed gives identical arrays
 whether the two blocks are then tessellated and cleaned one after the other or in two processes.
+A block of many seeds is tessellated in two x slabs (:func:`slab_ranges`), one per process, and
+joined before cleaning; the upper body is placed ``gap`` above the lower one where the two bodies
+are vertically closest (:mod:`tribogen.clearance`).
 
 Anisotropy (3.2): the microstructure is generated in the isotropic frame, coordinates divided by
 ``anisotropy = (a_x, a_y, a_z)``, where seeds are spaced d / (a_x a_y a_z)^(1/3); its cells are
