@@ -382,12 +382,13 @@ def test_blocks_in_two_processes_give_the_same_sample(monkeypatch):
         np.testing.assert_array_equal(serial[key], parallel[key])
 
 
-def test_a_block_tessellated_in_two_slabs_gives_the_same_cells(monkeypatch):
-    """Large blocks are tessellated in two x slabs (each with its own ghosts): the cells are
-    those of the whole block, to rounding, and cleaning treats them alike."""
+@pytest.mark.parametrize("name", ["periodic", "walls"])
+def test_a_block_tessellated_in_two_slabs_gives_the_same_cells(monkeypatch, name):
+    """Large blocks are tessellated in two x slabs (each with its own ghosts, mirrored at a wall):
+    the cells are those of the whole block, to rounding, and cleaning treats them alike."""
     import tribogen.sample as sample_module
 
-    cfg = resolve_config(variant())
+    cfg = resolve_config(copy.deepcopy(CONFIGS[name]))
     whole = generate(cfg)
     monkeypatch.setattr(sample_module, "SLAB_SEEDS", 0)
     split = generate(copy.deepcopy(cfg))
