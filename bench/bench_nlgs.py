@@ -389,6 +389,9 @@ def main(argv=None):
                              "is timed (default 200e-6: about 2,000 grains; 0: none)")
     parser.add_argument("--warmup", type=int, default=300,
                         help="engine steps before the sample's problem is captured (default 300)")
+    parser.add_argument("--sample-max-sweeps", type=int, default=1500,
+                        help="cap for the sample's problem (default 1500: 1e-4 is reached in "
+                             "about 1,100 sweeps, 1e-6 by none of the solvers within 5,000)")
     parser.add_argument("--workdir", default=None,
                         help="where the generated sample is kept between runs (default: a "
                              "temporary directory)")
@@ -416,7 +419,7 @@ def main(argv=None):
         body, cohesion, local = engine_problem(args.sample_size, args.warmup, workdir)
         # our assembled path is not timed there: W has ~100 blocks per row (0.8 M updates/s)
         bench_problem(f"shear {args.sample_size:g} m, step {args.warmup}", local,
-                      args.max_sweeps_large, args.skip_siconos, options, lines, rate_lines,
+                      args.sample_max_sweeps, args.skip_siconos, options, lines, rate_lines,
                       body, cohesion, assembled=False)
     for name, make in problems:
         problem = make()
