@@ -51,7 +51,7 @@ COHESION_GAP = 1e-4
 ROUND_OFF_GAP = 1e-10
 NORM_KINDS = {"quad": 0, "natural": 1, "maxm": 2}     # solver.nlgs NORM_QUAD, _NATURAL, _MAXM
 NATURAL = NORM_KINDS["natural"]
-ORDERINGS = {"forward": 0, "symmetric": 1, "shuffled": 2, "backward": 3}
+ORDERINGS = {"forward": 0, "symmetric": 1, "shuffled": 2, "backward": 3, "permuted": 4}  # solver.nlgs
 # Below this many candidate pairs the narrow phase runs serially: a parallel region costs a
 # thread wake-up per step, which small scenes (and loaded machines) do not repay.
 PARALLEL_PAIRS = 512

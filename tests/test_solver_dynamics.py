@@ -111,6 +111,20 @@ def test_resting_stack_of_ten_cubes_stays_and_floor_carries_its_weight(tmp_path,
     assert np.abs(state.position - start).max() < lateral * CUBE
 
 
+@pytest.mark.parametrize("ordering", ["symmetric", "shuffled", "backward", "permuted"])
+def test_every_ordering_carries_a_stack_of_five_cubes(tmp_path, ordering):
+    stack = [(synthetic.box_vertices([0, 0, CUBE * (k + 0.5)], HALF), "stack") for k in range(5)]
+    engine, state, model = make_engine(
+        tmp_path, [floor()] + stack, {"floor": {"motion": "fixed"}, "stack": {"motion": "free"}},
+        {"gravity": [0, 0, -G], "friction": 0.5, "density": 1000.0},
+        nscd={"time_step": 1e-3, "ordering": ordering}, monitor="floor")
+    for _ in range(10):
+        engine.monitor_impulse[:] = 0.0
+        engine.step(state)
+    weight = 5 * 1000.0 * CUBE ** 3 * G
+    assert engine.monitor_impulse[2] / engine.h == pytest.approx(-weight, rel=1e-3)
+
+
 @pytest.mark.parametrize("natural_check", [True, False])
 def test_heavy_cube_on_light_ones_floor_carries_the_weight(tmp_path, natural_check):
     # mass ratio 1:1000 (comparisons.hard_cases 'mass_ratio_1_1000'): three light cubes under

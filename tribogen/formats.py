@@ -398,8 +398,9 @@ SCENE_SPEC = {
         "natural_check": _Spec(True, _boolean, "a 'quad' or 'maxm' stop must also meet the tolerance in "
                                "the natural-map error (else the sweeps go on with it): a small change "
                                "alone stops early on ill-conditioned problems (mass ratios)"),
-        "ordering": _Spec("forward", _choice("forward", "symmetric", "shuffled", "backward"),
-                          "NLGS contact order per sweep"),
+        "ordering": _Spec("forward", _choice("forward", "symmetric", "shuffled", "backward", "permuted"),
+                          "NLGS contact order per sweep (permuted: one seeded random order per step, "
+                          "rows stored in it)"),
         "acceleration": _Spec(False, _boolean, "nonsmooth conjugate-gradient momentum between NLGS sweeps"),
         "check_every": _Spec(0, lambda v: None if isinstance(v, int) and not isinstance(v, bool) and v >= 0
                              else "must be an integer >= 0", "sweeps between natural-map checks; 0 = adaptive"),
