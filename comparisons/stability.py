@@ -179,24 +179,13 @@ def _first(mapping, names):
 # to a row's cause while that case still fails or warns on that engine. Engines are not edited
 # here: each names what its owner would change.
 DIAGNOSES = {
-    ("flush_seam", "nscd"): (
-        "ghost face: 1.9 mm before the seam the cube gets a contact with the next slab's hidden end "
-        "face (normal -x, gap 1.9e-3 m < v h = 2e-3 m, inside the step alert 3 h |v| = 6e-3 m); "
-        "Signorini on it stops the cube's bottom edge: v (20,0,0) -> (18.75,0,0.75) m/s (a step "
-        "landing exactly on the seam passes: gap ties). Fix in narrowphase: no face contact on a "
-        "face whose clipped polygon with the other body has zero height (a grazing contact)"),
-    ("periodic_crossing", "nscd"): (
-        "the flush_seam ghost face at the floor's periodic seam x = lx: the image's end face, normal "
-        "-x, gap 2e-3 m, stops the leading cube: v (20,0,0) -> (7.5,0,7.5) m/s, wy = 1500 rad/s; "
-        "periodic_row_free (no floor) crosses the boundary exactly, so the periodic images are right"),
     ("periodic_crossing", "yade"): (
         "x motion exact (within 1e-4 of v t); the cubes hop up to 5e-5 m (0.005 d) after crossing "
         "the floor's periodic seam: the penalty meets the seam edge of the floor's image"),
     ("mass_ratio_1_1000", "nscd"): (
-        "NLGS stopped early by the 'quad' criterion (relative impulse change 1e-4): the floor "
-        "reaction is 1.5-3.4% under the weight and wanders; with tolerance 1e-8 it is -76.748 N for "
-        "-76.75 N (7,600 sweeps per step): Gauss-Seidel carries the heavy block's weight down the "
-        "light column slowly. Fix: the natural-map norm, or sweeps ordered from the heaviest body"),
+        "reaction right (a 'quad' stop must also pass the natural-map error: nscd.natural_check); "
+        "the steps that miss are the first ones of the settling, where Gauss-Seidel shrinks the "
+        "error by only ~1 - 3e-4 per sweep on a 1:1000 column and the 1000-sweep cap ends them"),
     ("stack_20", "nscd"): (
         "Gauss-Seidel on a 20-high column: the weight travels one contact layer per sweep, so steps "
         "hit the 1000-sweep cap; penetration and reaction still within 1e-5 and 1e-3"),
@@ -205,10 +194,9 @@ DIAGNOSES = {
         "yade_runs' e = 0 damping c = beta k (beta = the largest unit's critical step) critically "
         "damps one contact, not the projectile-target-floor chain"),
     ("slivers_shear", "nscd"): (
-        "the deepest new overlaps are edge-edge between small cells late in the sliding (cells "
-        "85-89: 1.66e-7 m, 5% of the smaller, at 10 us) while 103 of 1000 steps end at the "
-        "1000-sweep cap (error up to 4.7e-3 at 500 MPa); edge-edge contacts carry one point each, "
-        "so an unconverged step lets such a pair close. To check: the same run at tolerance 1e-6"),
+        "penetration stays at 0.2% of the smaller cell; the steps that miss the tolerance end at "
+        "the 1000-sweep cap at 500 MPa (edge-edge contacts between small cells carry one point "
+        "each, so the load paths are long)"),
     ("slivers_shear", "yade"): (
         "YADE itself dies in its first steps on this sample: SIGSEGV in the suite, and 'malloc(): "
         "unaligned tcache chunk detected' (SIGABRT, exit 134) when rerun on the same files: heap "
