@@ -251,6 +251,7 @@ COST_LABEL = {"cpu": "CPU time of the engine process (s)", "wall": "wall time re
 
 def plot(table, path, cost="cpu"):
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.4))
     engine_names = sorted(table["engine"].unique())
     for ax, (name, label) in zip(axes, (("friction_error", "relative error of steady friction"),
@@ -268,6 +269,11 @@ def plot(table, path, cost="cpu"):
                            label=f"{engine} reference run")
         ax.set_xscale("log")
         ax.set_yscale("log")
+        # a decade or less of data: matplotlib labels the minor ticks too, and they overlap
+        for axis in (ax.xaxis, ax.yaxis):
+            axis.set_major_locator(LogLocator(base=10.0, subs=(1.0, 2.0, 5.0)))
+            axis.set_major_formatter(FuncFormatter(lambda value, _: f"{value:g}"))
+            axis.set_minor_formatter(NullFormatter())
         ax.set_xlabel(label)
         ax.set_ylabel(COST_LABEL[cost])
         ax.legend(fontsize=8)
