@@ -180,3 +180,27 @@ def test_contact_point_count_of_shared_polygons_and_crossing_edges():
     ridge_x = np.array([[0, -1, -1], [1, -1, -1], [0, 1, -1], [1, 1, -1], [0, 0, 0], [1, 0, 0]], dtype=np.float64)
     ridge_y = ridge_x[:, [1, 0, 2]] * [1, 1, -1] + [0.5, -0.5, 0]
     assert contact_law.contact_point_count(ridge_x, ridge_y, z, 0.05) == 1
+
+
+def test_contact_normal_of_a_slab_on_four_blocks_is_the_shared_face_normal():
+    """At zero overlap YADE leaves the centre line; a slab over a 2 x 2 grid of blocks sees each
+    block 45 deg off it. The face axis of least penetration is the shared face: 4 points each."""
+    slab = np.array([[x, y, z] for x in (0, 2) for y in (0, 2) for z in (1, 1.5)], dtype=np.float64)
+    for dx, dy in ((0, 0), (1, 0), (0, 1), (1, 1)):
+        block = UNIT_CUBE + [dx, dy, 0]
+        centre_line = slab.mean(axis=0) - block.mean(axis=0)
+        hint = centre_line / np.linalg.norm(centre_line)
+        assert contact_law.contact_point_count(block, slab, hint, 0.05) == 1      # what the hint gives
+        n = contact_law.contact_normal(block, slab, hint, 5e-5)
+        assert np.allclose(n, [0, 0, 1])
+        assert contact_law.contact_point_count(block, slab, n, 0.05) == 4
+    # an overlapping pair keeps YADE's normal when no face axis is shallower
+    tilted = _on_top(UNIT_CUBE, _rotation([1, 0, 0], math.pi / 4)) - [0, 0, 0.01]
+    assert np.allclose(contact_law.contact_normal(UNIT_CUBE, tilted, np.array([0, 0, 1.0]), 5e-5), [0, 0, 1])
+
+
+def test_face_normals_of_a_cube_are_the_six_axes():
+    normals = contact_law.face_normals(UNIT_CUBE, 1e-9)
+    assert len(normals) == 6
+    assert {tuple(np.round(n).astype(int)) for n in normals} == {(1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0),
+                                                              (0, 0, 1), (0, 0, -1)}

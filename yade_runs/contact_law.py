@@ -19,6 +19,7 @@ reads zero velocity and zero inverse mass.
 """
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -263,6 +264,48 @@ def _clip_polygon(subject, clip):
                 kept.append(out[j])
         out = np.array(kept).reshape(-1, 2)
     return out
+
+
+def face_normals(vertices, tolerance):
+    """(f, 3) outward unit normals of the faces of the convex hull of ``vertices`` (k, 3).
+
+    Brute force over vertex triples (k is a few tens for a Voronoi cell; run once per bond): a
+    triple spans a face when every vertex lies within ``tolerance`` (m) on one side of its plane.
+    Duplicates (several triples of one face) are merged.
+    """
+    k = len(vertices)
+    if k < 4:
+        return np.zeros((0, 3))
+    i, j, l = np.array(list(itertools.combinations(range(k), 3))).T
+    n = np.cross(vertices[j] - vertices[i], vertices[l] - vertices[i])
+    length = np.linalg.norm(n, axis=1)
+    ok = length > 1e-12 * float(np.ptp(vertices, axis=0).max()) ** 2
+    n, i = n[ok] / length[ok, None], i[ok]
+    height = vertices @ n.T - np.einsum("ij,ij->i", vertices[i], n)[None, :]
+    out = np.concatenate([n[np.all(height <= tolerance, axis=0)], -n[np.all(height >= -tolerance, axis=0)]])
+    _, keep = np.unique(np.round(out, 6), axis=0, return_index=True)
+    return out[np.sort(keep)]
+
+
+def contact_normal(vertices_a, vertices_b, hint, tolerance):
+    """Unit normal (3,) from A to B of two touching or overlapping convex bodies.
+
+    YADE gives a normal only where the bodies overlap; at zero overlap (a tessellation's shared
+    faces, where cohesive bonds start) it leaves the line between the centres, which for a slab
+    on several blocks is far from the shared face's normal. Here: of ``hint`` and the face
+    normals of both bodies (A's outward, B's inward), the direction of least penetration
+    ``max(a . n) - min(b . n)`` (the separating-axis depth; a face of one body is the contact
+    plane of a face or vertex contact), ``hint`` kept unless a face axis is shallower by more than
+    ``tolerance`` (m).
+    """
+    hint = np.asarray(hint, dtype=np.float64) / np.linalg.norm(hint)
+    axes = np.concatenate([face_normals(vertices_a, tolerance), -face_normals(vertices_b, tolerance)])
+    if len(axes) == 0:
+        return hint
+    depth = (vertices_a @ axes.T).max(axis=0) - (vertices_b @ axes.T).min(axis=0)
+    depth_hint = float((vertices_a @ hint).max() - (vertices_b @ hint).min())
+    best = int(np.argmin(depth))
+    return axes[best] if depth[best] < depth_hint - tolerance else hint
 
 
 def contact_point_count(vertices_a, vertices_b, normal, tolerance):

@@ -441,9 +441,10 @@ class Run:
         for k in np.flatnonzero(touched & (points == 0)):
             a, b = int(body_a[k]), int(body_b[k])
             size = min(self.plan.body_size[a], self.plan.body_size[b])
-            points[k] = contact_law.contact_point_count(
-                self.world_vertices(a), self.world_vertices(b) + shift[k], normal[k],
-                contact_law.FEATURE_TOLERANCE * size)
+            va, vb = self.world_vertices(a), self.world_vertices(b) + shift[k]
+            tolerance = contact_law.FEATURE_TOLERANCE * size
+            n = contact_law.contact_normal(va, vb, normal[k], 1e-3 * tolerance)
+            points[k] = contact_law.contact_point_count(va, vb, n, tolerance)
         return points
 
     def world_vertices(self, body):
