@@ -180,8 +180,9 @@ def _first(mapping, names):
 # here: each names what its owner would change.
 DIAGNOSES = {
     ("periodic_crossing", "yade"): (
-        "x motion exact (within 1e-4 of v t); the cubes hop up to 5e-5 m (0.005 d) after crossing "
-        "the floor's periodic seam: the penalty meets the seam edge of the floor's image"),
+        "the cubes fall behind x = v t by 0.078 d over the run since YADE runs in its own length "
+        "unit (before: within 1e-4 of v t, with hops of 0.005 d at the floor's periodic seam); "
+        "cause not isolated"),
     ("mass_ratio_1_1000", "nscd"): (
         "reaction right (a 'quad' stop must also pass the natural-map error: nscd.natural_check); "
         "the steps that miss are the first ones of the settling, where Gauss-Seidel shrinks the "
@@ -198,26 +199,20 @@ DIAGNOSES = {
         "the 1000-sweep cap at 500 MPa (edge-edge contacts between small cells carry one point "
         "each, so the load paths are long)"),
     ("slivers_shear", "yade"): (
-        "YADE itself dies in its first steps on this sample: SIGSEGV in the suite, and 'malloc(): "
-        "unaligned tcache chunk detected' (SIGABRT, exit 134) when rerun on the same files: heap "
-        "corruption in the polyhedra intersection (CGAL), after ~3,000 'do_intersect: Unhandled "
-        "switch case' warnings; the sample starts with cell overlaps up to 3.8e-7 m (cleaning's "
-        "vertex collapses). Another draw of the same config (224 cells) runs"),
+        "runs to the end since YADE works in its own length unit (in metres it died in its first "
+        "steps: heap corruption in CGAL); a sliver is pushed through its neighbour (1.55 um "
+        "edge-edge, the whole smaller cell) at 500 MPa: the volumetric law is soft for edge and "
+        "vertex contacts (V ~ delta^3) at this stiffness"),
     ("shear_dt_x10", "yade"): (
         "expected for an explicit scheme: time_step_safety 3 puts the step at 3 x the critical "
-        "2 sqrt(m/k); the motion diverges within 5-11 steps until a body's swept bound exceeds half "
-        "the period and YADE's collider raises; the partial file holds no rows (yade_runs writes "
-        "none of the steps before the exception)"),
+        "2 sqrt(m/k) and the motion diverges within a few steps; YADE's collider then spins in "
+        "InsertionSortCollider::handleBoundInversionPeri (gdb) on bodies thrown across many "
+        "periods, so the run was killed by hand after 12 min (no rows written)"),
     ("cohesion_tension_below", "yade"): (
-        "yade_runs applies the cohesion once per interaction (run_scene.py: coh_force = -(cohesion "
-        "* touched) * normal), not per contact point as the CONTRACT says: a face-face pair holds "
-        "1 N where NSCD's 4 points hold 4 N, so each interface here holds 4 N and lets go under "
-        "8 N (half of 16 N); cohesion_tension_above passes for the same reason, trivially"),
-    ("cohesion_compression", "yade"): (
-        "under a pure vertical 160 N the free cubes creep sideways, steadily: up to 0.11 mm in x "
-        "and 0.056 mm in y after 0.02 s while they move 5 um down; nothing is applied sideways, "
-        "so the project contact step (friction or damping on overlap normals a little off "
-        "vertical) creates it; cause not isolated"),
+        "lets go at half the threshold: the blocks leave the fixed base while the plate keeps "
+        "them, and the energy rises by 26%; the bonds' point count now follows the shared face "
+        "(tested), so the cause is elsewhere in the cohesive step (the attraction kept while the "
+        "gap opens?): not isolated"),
     ("fclib_rockpile", "nscd"): (
         "NLGS stalls: 100,000 sweeps leave the natural-map error between 3e-4 and 1e-3 (two "
         "solver versions of the night); the problem is ill-conditioned for Gauss-Seidel, as the "
