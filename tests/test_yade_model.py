@@ -204,3 +204,15 @@ def test_face_normals_of_a_cube_are_the_six_axes():
     assert len(normals) == 6
     assert {tuple(np.round(n).astype(int)) for n in normals} == {(1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0),
                                                               (0, 0, 1), (0, 0, -1)}
+
+
+def test_cubes_sharing_only_an_edge_or_a_corner_get_no_bond():
+    """Diagonal neighbours of a grid touch along an edge or at a corner: the NSCD engine makes no
+    contact there (THIN_POLYGON), so the cohesive count is 0 whatever face axis is taken."""
+    for offset in ([1, 1, 0], [1, 0, 1], [1, 1, 1]):
+        other = UNIT_CUBE + offset
+        hint = np.array(offset, dtype=np.float64) / np.linalg.norm(offset)
+        n = contact_law.contact_normal(UNIT_CUBE, other, hint, 5e-5)
+        assert contact_law.contact_point_count(UNIT_CUBE, other, n, 0.05) == 0, offset
+    # a face neighbour still gets 4
+    assert contact_law.contact_point_count(UNIT_CUBE, UNIT_CUBE + [1, 0, 0], np.array([1.0, 0, 0]), 0.05) == 4

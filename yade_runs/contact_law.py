@@ -295,8 +295,9 @@ def contact_normal(vertices_a, vertices_b, hint, tolerance):
     on several blocks is far from the shared face's normal. Here: of ``hint`` and the face
     normals of both bodies (A's outward, B's inward), the direction of least penetration
     ``max(a . n) - min(b . n)`` (the separating-axis depth; a face of one body is the contact
-    plane of a face or vertex contact), ``hint`` kept unless a face axis is shallower by more than
-    ``tolerance`` (m).
+    plane of a face or vertex contact). A face axis wins ties within ``tolerance`` (m), as in the
+    NSCD narrow phase, where two cells sharing an edge have no edge axis (parallel edges) and
+    their face contact is dropped; ``hint`` is kept where every face axis is deeper (edge-edge).
     """
     hint = np.asarray(hint, dtype=np.float64) / np.linalg.norm(hint)
     axes = np.concatenate([face_normals(vertices_a, tolerance), -face_normals(vertices_b, tolerance)])
@@ -305,11 +306,11 @@ def contact_normal(vertices_a, vertices_b, hint, tolerance):
     depth = (vertices_a @ axes.T).max(axis=0) - (vertices_b @ axes.T).min(axis=0)
     depth_hint = float((vertices_a @ hint).max() - (vertices_b @ hint).min())
     best = int(np.argmin(depth))
-    return axes[best] if depth[best] < depth_hint - tolerance else hint
+    return axes[best] if depth[best] <= depth_hint + tolerance else hint
 
 
 def contact_point_count(vertices_a, vertices_b, normal, tolerance):
-    """How many contact points the NSCD engine would give this pair: 1 to 4 (issue 3, cohesion).
+    """How many contact points the NSCD engine would give this pair: 0 to 4 (issue 3, cohesion).
 
     vertices_a, vertices_b : (k, 3) m, world coordinates of the two convex bodies (B with its
     periodic shift); normal : (3,) unit, from A to B; tolerance : m, the feature thickness
@@ -318,7 +319,8 @@ def contact_point_count(vertices_a, vertices_b, normal, tolerance):
     ``normal``, that of B within ``tolerance`` of its nearest; each is a vertex, an edge or a
     face. Projected on the tangent plane, the two features intersect in a point, a segment or a
     polygon: 1 point (vertex-face, edge-edge), 2 (edge-face) or the polygon's vertex count,
-    capped at ``MAX_CONTACT_POINTS`` as the NSCD narrow phase reduces its clipped polygon.
+    capped at ``MAX_CONTACT_POINTS`` as the NSCD narrow phase reduces its clipped polygon; 0 for
+    two faces that meet only along an edge or at a corner, or not at all (no NSCD contact).
     """
     n = normal / np.linalg.norm(normal)
     helper = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
@@ -337,6 +339,12 @@ def contact_point_count(vertices_a, vertices_b, normal, tolerance):
         # vertex against anything, or edge against edge: one point
         return 1
     points = _clip_polygon(hull_b, hull_a)
+    both_faces = len(hull_b) >= 3
     if len(points) == 0:
-        return 1
-    return int(min(len(_hull_2d(points, merge)), MAX_CONTACT_POINTS))
+        return 0 if both_faces else 1
+    shared = _hull_2d(points, merge)
+    if both_faces and len(shared) < 3:
+        # two faces meeting along an edge or at a corner only (tessellation cells that share an
+        # edge): the NSCD narrow phase drops such a face contact (THIN_POLYGON), so no bond here
+        return 0
+    return int(min(len(shared), MAX_CONTACT_POINTS))

@@ -224,7 +224,7 @@ class Run:
         self.ft_prev = np.zeros((1, 3))
         self.gap_prev = np.zeros(1)
         self.touched_prev = np.zeros(1, dtype=bool)
-        self.points_prev = np.zeros(1, dtype=np.int64)
+        self.points_prev = np.full(1, -1, dtype=np.int64)    # -1: not counted yet
         # each body's vertices in its YADE frame (principal axes about the centroid), for the
         # contact point count of cohesive pairs
         self.local_vertices = [vectors(O.bodies[int(bid)].shape.v) / scale for bid in self.body_id]
@@ -390,7 +390,7 @@ class Run:
         force_o, torque_o = self.unit_forces(pos)
         force_o[:n_unit] += self.unit_mass[:, None] * self.gravity
         torque_o += torque_fix
-        coh_force = -(cohesion * points * touched)[:, None] * normal
+        coh_force = -(cohesion * np.maximum(points, 0) * touched)[:, None] * normal
         f_coh, t_coh = contact_law.apply_jacobian_transpose(coh_force, unit_a, unit_b, lever_a, lever_b,
                                                             n_unit + 1)
         vel_free = vel + dt * self.inv_mass_pad * (force_o + f_coh)
@@ -427,7 +427,7 @@ class Run:
         self.ft_prev, self.gap_prev, self.touched_prev = ft, np.append(gap, 0.0), np.append(touched, False)
         self.normal_prev = normal
         self.lam_prev = lam
-        self.points_prev = np.append(points, 0)
+        self.points_prev = np.append(points, -1)
         return force_b
 
     def contact_points(self, touched, prev, body_a, body_b, shift, normal):
@@ -437,8 +437,8 @@ class Run:
         per pair, so a pair gets ``points x cohesion``. The count (1 to 4: vertex, edge, face
         contact) is taken when the pair starts carrying cohesion and kept while it does.
         """
-        points = np.where(touched, self.points_prev[prev], 0)
-        for k in np.flatnonzero(touched & (points == 0)):
+        points = np.where(touched, self.points_prev[prev], -1)
+        for k in np.flatnonzero(touched & (points < 0)):
             a, b = int(body_a[k]), int(body_b[k])
             size = min(self.plan.body_size[a], self.plan.body_size[b])
             va, vb = self.world_vertices(a), self.world_vertices(b) + shift[k]
