@@ -209,10 +209,13 @@ DIAGNOSES = {
         "InsertionSortCollider::handleBoundInversionPeri (gdb) on bodies thrown across many "
         "periods, so the run was killed by hand after 12 min (no rows written)"),
     ("cohesion_tension_below", "yade"): (
-        "lets go at half the threshold: the blocks leave the fixed base while the plate keeps "
-        "them, and the energy rises by 26%; the bonds' point count now follows the shared face "
-        "(tested), so the cause is elsewhere in the cohesive step (the attraction kept while the "
-        "gap opens?): not isolated"),
+        "lets go at half the threshold: the stack rises off the fixed base while its vertical bonds "
+        "sit at zero elastic force, as if pulled by twice the load; the bonds are counted per "
+        "shared face (edge- and corner-neighbours get none, tested), so the cause is elsewhere in "
+        "the cohesive step: not isolated"),
+    ("cohesion_tension_above", "yade"): (
+        "lets go as it should; the energy rise is the elastic energy of the overlaps the bonds "
+        "held (penalty energy is not in E), released when they break"),
     ("fclib_rockpile", "nscd"): (
         "NLGS stalls: 100,000 sweeps leave the natural-map error between 3e-4 and 1e-3 (two "
         "solver versions of the night); the problem is ill-conditioned for Gauss-Seidel, as the "
