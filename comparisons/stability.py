@@ -209,10 +209,11 @@ DIAGNOSES = {
         "InsertionSortCollider::handleBoundInversionPeri (gdb) on bodies thrown across many "
         "periods, so the run was killed by hand after 12 min (no rows written)"),
     ("cohesion_tension_below", "yade"): (
-        "lets go at half the threshold: the stack rises off the fixed base while its vertical bonds "
-        "sit at zero elastic force, as if pulled by twice the load; the bonds are counted per "
-        "shared face (edge- and corner-neighbours get none, tested), so the cause is elsewhere in "
-        "the cohesive step: not isolated"),
+        "lets go at half the threshold, and at a quarter of it (holds with no pull): the free "
+        "blocks tilt (normals 0.03 off vertical by step 500) and the vertical bonds open; bonds "
+        "are counted per shared face (tested). Likely cause: YADE has one contact point per pair, "
+        "so a bond resists no moment and peels, where the NSCD engine's 4 points do not (the "
+        "bonded pair of the tests has its rotations blocked)"),
     ("cohesion_tension_above", "yade"): (
         "lets go as it should; the energy rise is the elastic energy of the overlaps the bonds "
         "held (penalty energy is not in E), released when they break"),
