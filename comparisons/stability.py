@@ -211,9 +211,10 @@ DIAGNOSES = {
     ("cohesion_tension_below", "yade"): (
         "lets go at half the threshold, and at a quarter of it (holds with no pull): the free "
         "blocks tilt (normals 0.03 off vertical by step 500) and the vertical bonds open; bonds "
-        "are counted per shared face (tested). Likely cause: YADE has one contact point per pair, "
-        "so a bond resists no moment and peels, where the NSCD engine's 4 points do not (the "
-        "bonded pair of the tests has its rotations blocked)"),
+        "are counted per shared face (tested). A candidate cause, not checked: YADE has one contact "
+        "point per pair, so a bond's cohesion acts at its centre and the blocks peel, where the "
+        "NSCD engine spreads it over 4 points (the bonded pair of the tests has its rotations "
+        "blocked)"),
     ("cohesion_tension_above", "yade"): (
         "lets go as it should; the energy rise is the elastic energy of the overlaps the bonds "
         "held (penalty energy is not in E), released when they break"),
