@@ -181,8 +181,10 @@ def _first(mapping, names):
 DIAGNOSES = {
     ("periodic_crossing", "yade"): (
         "the cubes fall behind x = v t by 0.078 d over the run since YADE runs in its own length "
-        "unit (before: within 1e-4 of v t, with hops of 0.005 d at the floor's periodic seam); "
-        "cause not isolated"),
+        "unit (before: within 1e-4 of v t, with hops of 0.005 d at the floor's periodic seam): the "
+        "floor now takes vertical impulses of up to 240 times the row's weight (72 N) with "
+        "horizontal parts up to 0.4% of them, in 11 of 201 rows: the cubes hop at the seam and "
+        "lose speed; why the seam contacts got stiffer is not isolated"),
     ("mass_ratio_1_1000", "nscd"): (
         "reaction right (a 'quad' stop must also pass the natural-map error: nscd.natural_check); "
         "the steps that miss are the first ones of the settling, where Gauss-Seidel shrinks the "
