@@ -338,7 +338,8 @@ def snapshot_overlap(sample, sample_path, body_group, motion, position, orientat
     of the volume) of the smaller of the two. Pairs of two fixed bodies or of two parts of one
     rigid group are skipped. Returns (fraction, description of the worst pair).
     """
-    key = (os.path.abspath(sample_path), os.path.getmtime(sample_path))
+    # the skipped pairs depend on the scene's motions too, not only on the sample
+    key = (os.path.abspath(sample_path), os.path.getmtime(sample_path), tuple(sorted(motion.items())))
     if key not in _GEOMETRY_CACHE:
         geometry = BodyGeometry(sample)
         moving = np.array([motion.get(g) != "fixed" for g in body_group])
