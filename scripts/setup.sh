@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
-# All set-up on a fresh Debian 12 machine: Debian's YADE (+ h5py, Siconos for benchmarks) with apt,
-# and the project's venv in .venv/. Idempotent: installs only what is missing.
+# All set-up on a fresh Debian 12 machine: Debian's YADE (+ h5py, Siconos for benchmarks) and
+# voro++ (+ g++ to build tribogen's small program on it) with apt, and the project's venv in .venv/.
+# Idempotent: installs only what is missing.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 SUDO=""; [ "$(id -u)" -eq 0 ] || SUDO="sudo"
 need=()
-for p in yade python3-h5py python3-siconos python3-venv; do
+for p in yade python3-h5py python3-siconos python3-venv voro++-dev g++; do
   dpkg -s "$p" >/dev/null 2>&1 || need+=("$p")
 done
 if ((${#need[@]})); then
@@ -24,3 +25,5 @@ if [ ! -f "$stamp" ]; then
   .venv/bin/python -m pip install -q -e '.[test]'
   rm -f .venv/.installed-*; touch "$stamp"
 fi
+# tribogen's voro++ program (tribogen/voro/tribovoro.cpp), rebuilt when its source changes
+.venv/bin/python -m tribogen.voro >/dev/null

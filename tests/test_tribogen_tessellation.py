@@ -392,6 +392,7 @@ def test_a_block_tessellated_in_two_slabs_gives_the_same_cells(monkeypatch, name
     whole = generate(cfg)
     monkeypatch.setattr(sample_module, "SLAB_SEEDS", 0)
     split = generate(copy.deepcopy(cfg))
+    assert split["attrs"].pop("tessellation_backend") == whole["attrs"].pop("tessellation_backend")
     assert split["attrs"] == pytest.approx(whole["attrs"], rel=1e-12)
 
     def by_centroid(data):

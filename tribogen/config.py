@@ -13,6 +13,12 @@ Keys beyond the CONTRACT's core (all optional):
   and ``std`` (< 0 keeps the measured one). The same keys work in ``[degradable.surface]`` and
   ``[upper.surface]``.
 - ``[grains] count`` instead of ``size``: number of cells of the lower body, d = (V/count)^(1/3).
+- ``[tessellation] backend = "auto" | "voro++" | "scipy"`` (default ``"auto"``): who computes
+  the Voronoi cells. ``voro++`` is Debian's voro++ through a small program that
+  ``scripts/setup.sh`` builds (:mod:`tribogen.voro`), several times faster than ``scipy``
+  (``scipy.spatial.Voronoi``, Qhull); both give the same cells (vertices to rounding).
+  ``auto`` takes voro++ when it is built, else scipy (logged); the one used is recorded in the
+  sample's root attribute ``tessellation_backend``.
 """
 from __future__ import annotations
 
@@ -73,6 +79,7 @@ def _path(v):
 ARRANGEMENTS = ("random", "cubic", "hexagonal")
 SURFACE_KINDS = ("exponential", "self_affine", "map")
 INTERFACES = ("entangled", "rough")
+TESSELLATION_BACKENDS = ("auto", "voro++", "scipy")
 
 # keys common to every surface kind, then the keys of each kind
 SURFACE_COMMON = {
@@ -126,6 +133,7 @@ SPEC = {
         "min_edge": _Spec(0.01, _nonneg, "fraction of the cell's mean edge length"),
         "min_angle": _Spec(1.0, lambda v: None if _num(v) and 0 <= v < 60 else "must be in [0, 60) degrees"),
     },
+    "tessellation": {"backend": _Spec("auto", _choice(*TESSELLATION_BACKENDS), "who computes the Voronoi cells")},
     "seeding": {
         "alpha1": _Spec(1.0, _nonneg),
         "alpha2": _Spec(4.0, _pos),

@@ -117,7 +117,7 @@ def cut_cells(tess, seeds, top, scale):
     if np.any(cut & has_inf):
         raise RuntimeError("an unbounded Voronoi cell crosses the top surface (seeding bands too thin)")
 
-    local = np.full(len(seeds.points), -1, dtype=np.int64)
+    local = np.full(len(seeds.points) + 1, -1, dtype=np.int64)   # the last for a ridge's -1 side
     local[tess.cells] = np.arange(n_cand)
     side_cell = local[tess.ridge_points]                      # (n_ridge, 2), -1 for ghosts
     succ = polygon_successor(tess.ridge_start)

@@ -30,7 +30,8 @@ from .clearance import largest_overlap
 from .cutting import Cells, concat_cells, cut_cells
 from .formats import FormatError, dump_toml, write_sample
 from .surfaces import Surface, make_surface
-from .tessellation import BlockSpec, block_seeds, ghosts_suffice, slab, voronoi_cells, with_ghosts
+from .tessellation import BlockSpec, block_seeds, choose_backend, ghosts_suffice, slab, voronoi_cells, with_ghosts
+from .voro import VoroError
 
 GROUPS = {"substrate": 0, "degradable": 1, "upper": 2}
 # Voronoi vertices closer than this fraction of d are one vertex (degenerate lattices)
@@ -53,9 +54,11 @@ def _log(progress, message):
         print(f"tribogen: {message}", file=sys.stderr, flush=True)
 
 
-def tessellate_block(block, own, group, cap, d, alpha4, progress=False, label="block", x_range=None):
+def tessellate_block(block, own, group, cap, d, alpha4, progress=False, label="block", x_range=None,
+                     backend="scipy"):
     """Tessellation and cut of one block's seeds in the isotropic frame; with ``x_range``
-    ``(x0, x1)``, only of its seeds with x0 <= x < x1 (a :func:`tribogen.tessellation.slab`).
+    ``(x0, x1)``, only of its seeds with x0 <= x < x1 (a :func:`tribogen.tessellation.slab`);
+    ``backend`` of :func:`tribogen.tessellation.voronoi_cells`.
 
     Returns ``(cells, stats)``: the :class:`Cells` and a dict of the seed set and timings.
     """
@@ -65,7 +68,7 @@ def tessellate_block(block, own, group, cap, d, alpha4, progress=False, label="b
         seeds = with_ghosts(block, own, group, cap, band)
         if x_range is not None:
             seeds = slab(seeds, x_range, band)
-        tess = voronoi_cells(seeds.points, np.flatnonzero(seeds.own), VERTEX_MERGE * d)
+        tess = voronoi_cells(seeds.points, np.flatnonzero(seeds.own), VERTEX_MERGE * d, backend)
         if ghosts_suffice(block, tess, seeds, band, x_range):
             break
         if band > MAX_BAND * d:
@@ -91,9 +94,8 @@ def slab_ranges(block, n_own):
 
 def tessellation_job(job):
     """:func:`tessellate_block` of ``job`` = (block, own, group, cap, d_iso, alpha4, progress,
-    label, x_range); runs in a worker process when blocks go in parallel."""
-    block, own, group, cap, d_iso, alpha4, progress, label, x_range = job
-    return tessellate_block(block, own, group, cap, d_iso, alpha4, progress, label, x_range)
+    label, x_range, backend); runs in a worker process when blocks go in parallel."""
+    return tessellate_block(*job)
 
 
 def finish_block(parts, scale, flip, cleaning, periods, d, progress, label):
@@ -180,6 +182,11 @@ def generate(cfg, base_dir=".", path="<config>", progress=False, stats=None):
     scale = np.asarray(grains["anisotropy"], dtype=np.float64)
     d_iso = d / float(np.prod(scale)) ** (1.0 / 3.0)
     alpha = cfg["seeding"]
+    try:
+        backend, why = choose_backend(cfg["tessellation"]["backend"])
+    except VoroError as exc:
+        raise FormatError(path, "tessellation.backend", str(exc)) from None
+    _log(progress, f"tessellation by {backend} ({why})")
 
     def surface(spec, key):
         try:
@@ -214,7 +221,7 @@ def generate(cfg, base_dir=".", path="<config>", progress=False, stats=None):
 
     def block_jobs(block, flip, label):
         own, group, cap = seeds_of(block)
-        jobs = [(block, own, group, cap, d_iso, alpha["alpha4"], progress, label, x_range)
+        jobs = [(block, own, group, cap, d_iso, alpha["alpha4"], progress, label, x_range, backend)
                 for x_range in slab_ranges(block, len(own))]
         return jobs, (scale, flip, cfg["cleaning"], periods, d, progress, label)
 
@@ -242,6 +249,7 @@ def generate(cfg, base_dir=".", path="<config>", progress=False, stats=None):
             stats.setdefault("blocks", []).append(block_stats)
     if stats is not None:
         stats["cleaning_seconds"] = sum(r[2]["cleaning_seconds"] for r in results)
+        stats["tessellation_backend"] = backend
     _log(progress, "cleaning: " + ", ".join(f"{k} {v}" for k, v in counts.items()))
 
     offset = None
@@ -258,7 +266,8 @@ def generate(cfg, base_dir=".", path="<config>", progress=False, stats=None):
     present = set(np.unique(arrays["group"]).tolist())
     groups = {name: gid for name, gid in GROUPS.items() if gid in present}
     attrs = {f"cleaning_{k}": int(v) for k, v in counts.items()}
-    attrs.update(grain_size=d, n_body_lower=int(np.sum(arrays["group"] != GROUPS["upper"])))
+    attrs.update(grain_size=d, n_body_lower=int(np.sum(arrays["group"] != GROUPS["upper"])),
+                 tessellation_backend=backend)
     if offset is not None:
         attrs["upper_offset"] = float(offset)
         # where the bodies are closest (the gap is exact there)

@@ -15,8 +15,9 @@ Pipeline (:func:`tessellate_block`):
    the plane); the lateral faces (shifted copies for a periodic direction, mirror images for a
    wall). The ghost band starts at min(alpha4, 3.5) d and grows until :func:`ghosts_suffice`
    proves every kept cell exact, so the cells do not depend on it.
-2. :func:`voronoi_cells` -- ``scipy.spatial.Voronoi`` of all points; the cells of the block's own
-   seeds are the candidates.
+2. :func:`voronoi_cells` -- the Voronoi cells of the block's own seeds (the candidates) among all
+   points, by voro++ (:mod:`tribogen.voro`, each candidate's cell alone) or by
+   ``scipy.spatial.Voronoi`` (the whole diagram); :func:`choose_backend` picks one.
 3. :func:`tribogen.cutting.cut_cells` -- a candidate wholly below S_z is kept whole, wholly above
    is dropped; one crossing it becomes the convex hull of its vertices below and of its edges'
    intersections with the triangulated S_z.
@@ -170,8 +171,9 @@ def ghosts_suffice(block, tess, seeds, band, x_range=None):
 class Tessellation:
     """The Voronoi diagram of a seed set, flattened for vector work.
 
-    vertices : (n_vertex, 3) float64, duplicates (degenerate lattices) merged;
-    ridge_points : (n_ridge, 2) int64, the two seeds of each face;
+    vertices : (n_vertex, 3) float64, duplicates (degenerate lattices, copies from two cells) merged;
+    ridge_points : (n_ridge, 2) int64, the two seeds of each face, or a seed and -1 for a face of
+    that seed's cell only (voro++: every cell has its own copy of each of its faces);
     ridge_start : (n_ridge + 1,) int64 into ridge_vertex; ridge_vertex : (m,) int64, each face's
     polygon in order, -1 for the vertex at infinity;
     region_start : (n_cell + 1,) int64 into region_vertex; region_vertex : vertex ids of the cell
@@ -187,12 +189,34 @@ class Tessellation:
     region_vertex: np.ndarray
 
 
-def voronoi_cells(points, candidates, merge_tolerance):
-    """Voronoi diagram of ``points`` (n, 3) with the regions of the seeds ``candidates``.
+def choose_backend(requested):
+    """``(backend, note)``: "voro++" or "scipy" for ``requested`` ("auto" | "voro++" | "scipy",
+    :data:`tribogen.config.TESSELLATION_BACKENDS`); "auto" is
+    voro++ when its binary is built (:func:`tribogen.voro.available`), else scipy, ``note``
+    saying why. Raises :class:`tribogen.voro.VoroError` when "voro++" is asked and unavailable."""
+    from . import voro
+
+    if requested == "scipy":
+        return "scipy", "asked for"
+    ok, where = voro.available()
+    if ok:
+        return "voro++", where
+    if requested == "voro++":
+        raise voro.VoroError(where)
+    return "scipy", f"voro++ unavailable: {where}"
+
+
+def voronoi_cells(points, candidates, merge_tolerance, backend="scipy"):
+    """Voronoi cells of the seeds ``candidates`` among ``points`` (n, 3), by ``backend``
+    ("voro++" or "scipy"; the same cells, vertices to rounding).
 
     merge_tolerance : vertices closer than this (same rounding cell) are one vertex.
     Returns a :class:`Tessellation`.
     """
+    if backend == "voro++":
+        return voro_cells(points, candidates, merge_tolerance)
+    if backend != "scipy":
+        raise ValueError(f"unknown tessellation backend {backend!r}")
     vor = Voronoi(points, qhull_options="Qbb Qc Qz")
     key = grid_key(vor.vertices, merge_tolerance)
     _, first, inverse = unique_rows(key, return_index=True, return_inverse=True)
@@ -220,6 +244,19 @@ def voronoi_cells(points, candidates, merge_tolerance):
     return Tessellation(vertices=vertices, ridge_points=vor.ridge_points.astype(np.int64),
                         ridge_start=start, ridge_vertex=flat, cells=candidates,
                         region_start=np.concatenate([[0], np.cumsum(rlen)]), region_vertex=pairs[:, 1])
+
+
+def voro_cells(points, candidates, merge_tolerance):
+    """:func:`voronoi_cells` by voro++: each candidate's faces are its own ridges (a seed and -1)."""
+    from . import voro
+
+    candidates = np.asarray(candidates, dtype=np.int64)
+    out = voro.cells(points, candidates, merge_tolerance)
+    n_face = np.diff(out["face_start"])
+    owner = np.repeat(candidates, n_face)
+    return Tessellation(vertices=out["vertices"], ridge_points=np.column_stack([owner, np.full(len(owner), -1)]),
+                        ridge_start=out["face_vertex_start"], ridge_vertex=out["face_vertex"], cells=candidates,
+                        region_start=out["region_start"], region_vertex=out["region_vertex"])
 
 
 def grid_key(points, tolerance):
