@@ -309,8 +309,21 @@ def contact_normal(vertices_a, vertices_b, hint, tolerance):
     return axes[best] if depth[best] <= depth_hint + tolerance else hint
 
 
-def contact_point_count(vertices_a, vertices_b, normal, tolerance):
-    """How many contact points the NSCD engine would give this pair: 0 to 4 (issue 3, cohesion).
+def _reduce_points(points):
+    """Keep ``MAX_CONTACT_POINTS`` of (k, 2) polygon vertices as the NSCD narrow phase does
+    (solver/narrowphase.py ``_reduce_points``, all gaps equal here): the first, the farthest from
+    it, then the two that add the largest triangle areas on either side of that diagonal."""
+    if len(points) <= MAX_CONTACT_POINTS:
+        return points
+    i2 = int(np.argmax(np.sum((points - points[0]) ** 2, axis=1)))
+    g, r = points[i2] - points[0], points - points[0]
+    area = g[0] * r[:, 1] - g[1] * r[:, 0]
+    keep = [0, i2] + [int(i) for i in (np.argmax(area), np.argmin(area)) if abs(area[i]) > 0]
+    return points[keep]
+
+
+def contact_points(vertices_a, vertices_b, normal, tolerance):
+    """The contact points the NSCD engine would give this pair, (k, 3) m with k = 0 to 4.
 
     vertices_a, vertices_b : (k, 3) m, world coordinates of the two convex bodies (B with its
     periodic shift); normal : (3,) unit, from A to B; tolerance : m, the feature thickness
@@ -318,9 +331,11 @@ def contact_point_count(vertices_a, vertices_b, normal, tolerance):
     The contact feature of A is its vertices within ``tolerance`` of its farthest plane along
     ``normal``, that of B within ``tolerance`` of its nearest; each is a vertex, an edge or a
     face. Projected on the tangent plane, the two features intersect in a point, a segment or a
-    polygon: 1 point (vertex-face, edge-edge), 2 (edge-face) or the polygon's vertex count,
-    capped at ``MAX_CONTACT_POINTS`` as the NSCD narrow phase reduces its clipped polygon; 0 for
-    two faces that meet only along an edge or at a corner, or not at all (no NSCD contact).
+    polygon: 1 point (vertex-face, edge-edge: where the vertex or the edges' crossing is), 2
+    (edge-face: the clipped edge's ends) or the polygon's vertices, reduced to
+    ``MAX_CONTACT_POINTS`` as the NSCD narrow phase reduces its clipped polygon; none for two
+    faces that meet only along an edge or at a corner, or not at all (no NSCD contact). Points
+    lie midway between the two features' planes.
     """
     n = normal / np.linalg.norm(normal)
     helper = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
@@ -328,23 +343,59 @@ def contact_point_count(vertices_a, vertices_b, normal, tolerance):
     u /= np.linalg.norm(u)
     basis = np.stack([u, np.cross(n, u)], axis=1)
     height_a, height_b = vertices_a @ n, vertices_b @ n
-    feature_a = vertices_a[height_a >= height_a.max() - tolerance] @ basis
-    feature_b = vertices_b[height_b <= height_b.min() + tolerance] @ basis
+    near_a = height_a >= height_a.max() - tolerance
+    near_b = height_b <= height_b.min() + tolerance
+    feature_a, feature_b = vertices_a[near_a] @ basis, vertices_b[near_b] @ basis
+    mid = 0.5 * (float(np.mean(height_a[near_a])) + float(np.mean(height_b[near_b])))
+
+    def lift(points_2d):
+        return points_2d @ basis.T + mid * n
+
     # merge what the narrow phase could not tell apart (a thousandth of the feature tolerance)
     merge = 1e-3 * tolerance
     hull_a, hull_b = _hull_2d(feature_a, merge), _hull_2d(feature_b, merge)
     if len(hull_a) < len(hull_b):
         hull_a, hull_b = hull_b, hull_a
-    if len(hull_a) < 3 or len(hull_b) == 1:
-        # vertex against anything, or edge against edge: one point
-        return 1
+    if len(hull_b) == 1:
+        # a vertex against anything: the vertex
+        return lift(hull_b)
+    if len(hull_a) < 3:
+        # edge against edge: where they cross (or the middle of their closest parts)
+        return lift(_segment_crossing(hull_a, hull_b)[None, :])
     points = _clip_polygon(hull_b, hull_a)
     both_faces = len(hull_b) >= 3
     if len(points) == 0:
-        return 0 if both_faces else 1
+        return np.zeros((0, 3)) if both_faces else lift(hull_b.mean(axis=0)[None, :])
     shared = _hull_2d(points, merge)
     if both_faces and len(shared) < 3:
         # two faces meeting along an edge or at a corner only (tessellation cells that share an
         # edge): the NSCD narrow phase drops such a face contact (THIN_POLYGON), so no bond here
-        return 0
-    return int(min(len(shared), MAX_CONTACT_POINTS))
+        return np.zeros((0, 3))
+    return lift(_reduce_points(shared))
+
+
+def _segment_crossing(s, t):
+    """(2,) the crossing of 2D segments s and t (2, 2), or the midpoint of their closest points
+    when they do not cross (parallel or apart)."""
+    d, e, w = s[1] - s[0], t[1] - t[0], t[0] - s[0]
+    den = d[0] * e[1] - d[1] * e[0]
+    if abs(den) > 1e-12 * (d @ d) ** 0.5 * (e @ e) ** 0.5:
+        a = (w[0] * e[1] - w[1] * e[0]) / den
+        b = (w[0] * d[1] - w[1] * d[0]) / den
+        if 0.0 <= a <= 1.0 and 0.0 <= b <= 1.0:
+            return s[0] + a * d
+    best, pair = np.inf, None
+    for points, seg in ((s, t), (t, s)):
+        q = seg[1] - seg[0]
+        for p in points:
+            x = seg[0] + q * min(1.0, max(0.0, float((p - seg[0]) @ q) / max(float(q @ q), 1e-300)))
+            dist = float((p - x) @ (p - x))
+            if dist < best:
+                best, pair = dist, 0.5 * (p + x)
+    return pair
+
+
+def contact_point_count(vertices_a, vertices_b, normal, tolerance):
+    """How many contact points the NSCD engine would give this pair: 0 to 4 (issue 3, cohesion);
+    the length of :func:`contact_points`."""
+    return len(contact_points(vertices_a, vertices_b, normal, tolerance))

@@ -225,6 +225,9 @@ class Run:
         self.gap_prev = np.zeros(1)
         self.touched_prev = np.zeros(1, dtype=bool)
         self.points_prev = np.full(1, -1, dtype=np.int64)    # -1: not counted yet
+        # each bond's point (the mean of its contact points) in the frames of its two units
+        self.bond_a_prev = np.zeros((1, 3))
+        self.bond_b_prev = np.zeros((1, 3))
         # each body's vertices in its YADE frame (principal axes about the centroid), for the
         # contact point count of cohesive pairs
         self.local_vertices = [vectors(O.bodies[int(bid)].shape.v) / scale for bid in self.body_id]
@@ -364,13 +367,35 @@ class Run:
 
         cohesion = physics["cohesion"]
         if cohesion > 0:
+            # A bond's cohesion acts at its contact points, material points of both bodies (their
+            # mean, as equal parallel forces at the points make one force there): not at YADE's
+            # contact point, the centroid of the overlap volume, which an overlap of 1e-5 grains
+            # moves across the face at the slightest tilt; cohesion there pulls hardest on the
+            # side that overlaps most and cancels the elastic force's restoring moment (at
+            # equilibrium exactly), so a bonded block in tension tilted and peeled.
+            rot_pad = np.concatenate([rot, np.eye(3)[None]])
+            bond_a = np.vstack([self.bond_a_prev, np.zeros((1, 3))])[prev]
+            bond_b = np.vstack([self.bond_b_prev, np.zeros((1, 3))])[prev]
+            bond_point = 0.5 * (pos[unit_a] + np.einsum("mij,mj->mi", rot_pad[unit_a], bond_a)
+                                + pos[unit_b] + shift + np.einsum("mij,mj->mi", rot_pad[unit_b], bond_b))
+            bonded = self.points_prev[prev] > 0
+            bond_lever_a, bond_lever_b = bond_point - pos[unit_a], bond_point - (pos[unit_b] + shift)
+            v_bond = (contact_law.contact_velocity(vel, angvel, unit_b, bond_lever_b)
+                      - contact_law.contact_velocity(vel, angvel, unit_a, bond_lever_a))
+            v_gap = np.where(bonded, contact_law.dot(v_bond, normal), v_normal)
             touched, gap = contact_law.cohesion_state(
-                in_contact, self.touched_prev[prev], self.gap_prev[prev], v_normal, dt, self.gap_tolerance)
+                in_contact, self.touched_prev[prev], self.gap_prev[prev], v_gap, dt, self.gap_tolerance)
             touched &= in_contact | (prev >= 0)
-            points = self.contact_points(touched, prev, body_a, body_b, shift, normal)
+            points = np.where(touched, self.points_prev[prev], -1)
+            for k in np.flatnonzero(touched & (points < 0)):
+                points[k], bond_point[k] = self.bond(body_a[k], body_b[k], shift[k], normal[k])
+                bond_a[k] = rot_pad[unit_a[k]].T @ (bond_point[k] - pos[unit_a[k]])
+                bond_b[k] = rot_pad[unit_b[k]].T @ (bond_point[k] - pos[unit_b[k]] - shift[k])
+            bond_lever_a, bond_lever_b = bond_point - pos[unit_a], bond_point - (pos[unit_b] + shift)
         else:
             touched, gap = np.zeros(m, dtype=bool), np.zeros(m)
             points = np.zeros(m, dtype=np.int64)
+            bond_a = bond_b = bond_lever_a = bond_lever_b = np.zeros((m, 3))
         fe = np.where(in_contact, np.linalg.norm(fn_vec, axis=1), 0.0)
         kn, kt, c = model.contact_coefficients(plan, body_a, body_b, self.unit_mass_pad)
         c = np.where(in_contact, c, 0.0)
@@ -391,7 +416,7 @@ class Run:
         force_o[:n_unit] += self.unit_mass[:, None] * self.gravity
         torque_o += torque_fix
         coh_force = -(cohesion * np.maximum(points, 0) * touched)[:, None] * normal
-        f_coh, t_coh = contact_law.apply_jacobian_transpose(coh_force, unit_a, unit_b, lever_a, lever_b,
+        f_coh, t_coh = contact_law.apply_jacobian_transpose(coh_force, unit_a, unit_b, bond_lever_a, bond_lever_b,
                                                             n_unit + 1)
         vel_free = vel + dt * self.inv_mass_pad * (force_o + f_coh)
         angvel_free = angvel + dt * np.einsum("uij,uj->ui", inv_inertia, torque_o + t_coh)
@@ -412,11 +437,13 @@ class Run:
         ft, f_tangent = contact_law.friction_forces(ft_prev, normal, v_rel, kt, physics["friction"] * (fe + lam_n),
                                                     dt, lam_t)
         ft[~in_contact] = 0.0
-        force_b = (lam_n[:, None] * normal + f_tangent) * in_contact[:, None] + coh_force
+        force_b = (lam_n[:, None] * normal + f_tangent) * in_contact[:, None]
 
         f_units, t_units = contact_law.apply_jacobian_transpose(force_b, unit_a, unit_b, lever_a, lever_b,
                                                                 n_unit + 1)
-        t_units += torque_fix
+        f_units += f_coh
+        t_units += torque_fix + t_coh
+        force_b = force_b + coh_force
         for u in np.flatnonzero(np.any(f_units[:n_unit] != 0, axis=1) | np.any(t_units[:n_unit] != 0, axis=1)):
             uid = int(self.unit_id[u])
             O.forces.addF(uid, Vector3(*(self.scale * f_units[u])))
@@ -428,24 +455,27 @@ class Run:
         self.normal_prev = normal
         self.lam_prev = lam
         self.points_prev = np.append(points, -1)
+        self.bond_a_prev, self.bond_b_prev = bond_a, bond_b
         return force_b
 
-    def contact_points(self, touched, prev, body_a, body_b, shift, normal):
-        """(m,) int64: contact points of each cohesive pair, counted as the NSCD engine keeps them.
+    def bond(self, a, b, shift, normal):
+        """(points, point (3,) m) of a pair that starts carrying cohesion: its contact points,
+        counted as the NSCD engine keeps them, and their mean, where the bond's cohesion acts.
 
         ``physics.cohesion`` is a force per contact point (CONTRACT); YADE has one interaction
         per pair, so a pair gets ``points x cohesion``. The count (1 to 4: vertex, edge, face
-        contact) is taken when the pair starts carrying cohesion and kept while it does.
+        contact) and the point, fixed in both bodies, are taken when the pair starts carrying
+        cohesion and kept while it does.
         """
-        points = np.where(touched, self.points_prev[prev], -1)
-        for k in np.flatnonzero(touched & (points < 0)):
-            a, b = int(body_a[k]), int(body_b[k])
-            size = min(self.plan.body_size[a], self.plan.body_size[b])
-            va, vb = self.world_vertices(a), self.world_vertices(b) + shift[k]
-            tolerance = contact_law.FEATURE_TOLERANCE * size
-            n = contact_law.contact_normal(va, vb, normal[k], 1e-3 * tolerance)
-            points[k] = contact_law.contact_point_count(va, vb, n, tolerance)
-        return points
+        a, b = int(a), int(b)
+        size = min(self.plan.body_size[a], self.plan.body_size[b])
+        va, vb = self.world_vertices(a), self.world_vertices(b) + shift
+        tolerance = contact_law.FEATURE_TOLERANCE * size
+        n = contact_law.contact_normal(va, vb, normal, 1e-3 * tolerance)
+        points = contact_law.contact_points(va, vb, n, tolerance)
+        if len(points) == 0:
+            return 0, 0.5 * (va.mean(axis=0) + vb.mean(axis=0))
+        return len(points), points.mean(axis=0)
 
     def world_vertices(self, body):
         """(k, 3) m, the vertices of sample body ``body`` where YADE has it now."""
