@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from .hull import small_hulls
 from .polyhedra import COPLANAR_NORMAL, COPLANAR_OFFSET, cells_volume_centroid, fan_tetrahedra
 from .tessellation import polygon_successor, sorted_unique, unique_rows
 
@@ -214,13 +215,62 @@ class Hulls:
 
 
 def hull_cells(vertices, member, member_start, cells, scale):
-    """Hulls of the cells ``cells`` whose points are ``member[member_start[c]:member_start[c+1]]``.
+    """Hulls of the cells ``cells`` (ascending) whose points are ``member[member_start[c]:member_start[c+1]]``.
 
-    scale : a length (the grain size) setting the coplanarity tolerance of faces.
+    scale : a length (the grain size) setting the coplanarity tolerance of faces. The hulls are
+    :func:`tribogen.hull.small_hulls`', Qhull's for the sets those leave; a cell whose points
+    are flat (Qhull fails, or the hull's volume is under 1e-15 scale^3) is left out.
     """
+    cells = np.asarray(cells, dtype=np.int64)
+    failed, tcell, tris, eqs = small_hulls(vertices, member, member_start, cells, scale)
+    if np.any(failed):
+        more = _qhull_triangles(vertices, member, member_start, cells[failed])
+        order = np.argsort(np.concatenate([tcell, more[0]]), kind="stable")
+        tcell, tris, eqs = (np.concatenate([x, y])[order] for x, y in zip((tcell, tris, eqs), more))
+    ok, vcell, vids, vol, centroid, tslot = _measure(vertices, tcell, tris)
+    flat = ~(vol > 1e-15 * scale ** 3)
+    if np.any(flat):
+        keep = ~flat[tslot]
+        tcell, tris, eqs = tcell[keep], tris[keep], eqs[keep]
+        ok, vcell, vids, vol, centroid, tslot = _measure(vertices, tcell, tris)
+    if len(ok) == 0:
+        z = np.zeros(0, dtype=np.int64)
+        return Hulls(z, z, z, np.zeros(0), np.zeros((0, 3)), np.zeros((0, 2), dtype=np.int64), z, z)
+    counts = np.bincount(tslot, minlength=len(ok))
+    edge, edge_face, face_slot = _hull_faces(np.concatenate([[0], np.cumsum(counts)]), tris, eqs,
+                                             COPLANAR_NORMAL, COPLANAR_OFFSET * scale)
+    return Hulls(cell=ok, vertex_cell=vcell, vertex=vids, volume=vol, centroid=centroid,
+                 edge=edge, edge_face=edge_face, face_cell=ok[face_slot])
+
+
+def _measure(vertices, tcell, tris):
+    """Of hulls given as triangles (by cell): the cells, the (cell, vertex) of their extreme
+    points, volumes, centroids and each triangle's slot among the cells."""
+    ok = sorted_unique(tcell)
+    nv = np.int64(len(vertices))
+    key = sorted_unique(np.repeat(tcell, 3).astype(np.int64) * nv + tris.ravel())
+    vcell, vids = key // nv, key % nv
+    slot = np.searchsorted(ok, vcell)
+    count = np.bincount(slot, minlength=len(ok))
+    apex = np.column_stack([np.bincount(slot, weights=vertices[vids, k], minlength=len(ok)) for k in range(3)])
+    apex /= np.maximum(count, 1)[:, None]
+    tslot = np.searchsorted(ok, tcell)
+    a, b, cc = vertices[tris[:, 0]], vertices[tris[:, 1]], vertices[tris[:, 2]]
+    p = apex[tslot]
+    tv = np.abs(np.einsum("ij,ij->i", np.cross(b - a, cc - a), a - p)) / 6.0
+    moment = (a + b + cc + p) / 4.0 * tv[:, None]
+    vol = np.bincount(tslot, weights=tv, minlength=len(ok))
+    centroid = np.column_stack([np.bincount(tslot, weights=moment[:, k], minlength=len(ok)) for k in range(3)])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        centroid /= vol[:, None]
+    return ok, vcell, vids, vol, centroid, tslot
+
+
+def _qhull_triangles(vertices, member, member_start, cells):
+    """Qhull's triangles of the cells ``cells``: (tri_cell, tris, eqs), QhullError cells left out."""
     from scipy.spatial import ConvexHull, QhullError
 
-    ok, vols, tcell, tris, eqs = [], [], [], [], []
+    tcell, tris, eqs = [np.zeros(0, dtype=np.int64)], [np.zeros((0, 3), dtype=np.int64)], [np.zeros((0, 4))]
     for c in cells:
         ids = member[member_start[c]:member_start[c + 1]]
         if len(ids) < 4:
@@ -229,40 +279,10 @@ def hull_cells(vertices, member, member_start, cells, scale):
             h = ConvexHull(vertices[ids])
         except QhullError:
             continue
-        if not h.volume > 1e-15 * scale ** 3:
-            continue
-        ok.append(c)
-        vols.append(h.volume)
-        tcell.append(np.full(len(h.simplices), c))
-        tris.append(ids[h.simplices])
+        tcell.append(np.full(len(h.simplices), c, dtype=np.int64))
+        tris.append(ids[h.simplices].astype(np.int64))
         eqs.append(h.equations)
-    if not ok:
-        z = np.zeros(0, dtype=np.int64)
-        return Hulls(z, z, z, np.zeros(0), np.zeros((0, 3)), np.zeros((0, 2), dtype=np.int64), z, z)
-    ok = np.asarray(ok)
-    tcell, tris, eqs = np.concatenate(tcell), np.concatenate(tris), np.concatenate(eqs)
-    # the extreme points of each hull: the distinct (cell, vertex) of its triangles
-    nv = np.int64(len(vertices))
-    key = sorted_unique(np.repeat(tcell, 3).astype(np.int64) * nv + tris.ravel())
-    vcell, vids = key // nv, key % nv
-    slot = np.searchsorted(ok, vcell)
-    count = np.bincount(slot, minlength=len(ok))
-    apex = np.column_stack([np.bincount(slot, weights=vertices[vids, k], minlength=len(ok)) for k in range(3)])
-    apex /= count[:, None]
-    tslot = np.searchsorted(ok, tcell)
-    a, b, cc = vertices[tris[:, 0]], vertices[tris[:, 1]], vertices[tris[:, 2]]
-    p = apex[tslot]
-    tv = np.abs(np.einsum("ij,ij->i", np.cross(b - a, cc - a), a - p)) / 6.0
-    moment = (a + b + cc + p) / 4.0 * tv[:, None]
-    vol = np.bincount(tslot, weights=tv, minlength=len(ok))
-    centroid = np.column_stack([np.bincount(tslot, weights=moment[:, k], minlength=len(ok)) for k in range(3)])
-    centroid /= vol[:, None]
-
-    counts = np.bincount(tslot, minlength=len(ok))
-    edge, edge_face, face_slot = _hull_faces(np.concatenate([[0], np.cumsum(counts)]), tris, eqs,
-                                             COPLANAR_NORMAL, COPLANAR_OFFSET * scale)
-    return Hulls(cell=ok, vertex_cell=vcell, vertex=vids, volume=vol, centroid=centroid,
-                 edge=edge, edge_face=edge_face, face_cell=ok[face_slot])
+    return np.concatenate(tcell), np.concatenate(tris), np.concatenate(eqs)
 
 
 @numba.njit(cache=True, nogil=True)
