@@ -131,6 +131,7 @@ def run_blocks(blocks, parallel):
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
+    warm_up()
     with ProcessPoolExecutor(max_workers=min(2, os.cpu_count() or 1),
                              mp_context=multiprocessing.get_context("fork")) as pool:
         futures = []
@@ -141,6 +142,15 @@ def run_blocks(blocks, parallel):
                 futures.append([pool.submit(tessellation_job, j) for j in jobs])
         return [finish_block([f.result() for f in future], *finish) if isinstance(future, list) else future.result()
                 for future, (_, finish) in zip(futures, blocks)]
+
+
+def warm_up():
+    """Load the compiled hull (and numba's start-up, a few tenths of a second) in this process,
+    so that forked workers start with it."""
+    from .hull import small_hulls
+
+    p = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 1]])
+    small_hulls(p, np.arange(5), np.array([0, 5]), np.array([0]), 1.0)
 
 
 def dilate(cells, scale, flip_offset=None):
