@@ -214,3 +214,34 @@ def test_dropped_box_rebounds_with_the_restitution(tmp_path, restitution):
     dt_row = t[1] - t[0]
     assert before == pytest.approx(-impact, rel=0.01, abs=2 * G * dt_row)
     assert after / -before == pytest.approx(restitution, rel=0.03, abs=G * dt_row / impact)
+
+
+def test_restitution_zero_impact_on_a_resting_box_does_not_bounce(tmp_path):
+    """Restitution 0 through a chain: a box thrown at v0 onto a box resting on the floor (no
+    gravity) comes to rest on it; neither leaves upward (an overdamped contact that may not pull
+    coasted away at k d / c with the overlap of its first, undamped step: 0.08 v0 here).
+
+    The overlap of that first step creeps back over a few damping times beta = 4 x 2 sqrt(m/k)
+    = 80 us; from 0.5 ms after the impact on, nothing may move up faster than 1% of v0.
+    """
+    v0, gap = 0.05, 0.1 * A
+    t_impact = gap / v0
+    duration = 1.5 * t_impact
+    boxes = [FLOOR, box_at(0.0, 0.0, 0.0, "target"), box_at(0.0, 0.0, A + gap, "projectile")]
+    times = [float(t) for t in np.linspace(t_impact + 5e-4, duration, 26)]
+    scene = {"physics": {"gravity": [0.0, 0.0, 0.0], "density": DENSITY, "friction": 0.3, "restitution": 0.0},
+             "groups": {"floor": {"motion": "fixed"}, "target": {"motion": "free"},
+                        "projectile": {"motion": "free", "initial_velocity": [0.0, 0.0, -v0]}},
+             "run": {"duration": duration, "series_interval": duration / 100, "snapshot_times": [0.0, *times],
+                     "monitor": "projectile"}}
+    r = run_scene(tmp_path, boxes, ["floor", "target", "projectile"], scene, name="chain")
+    hit = np.flatnonzero(r.series["force"][:, 2] != 0)
+    assert len(hit) and r.series["time"][hit[0]] == pytest.approx(t_impact, abs=2 * duration / 100)
+    after = [s for t, s in r.snapshots if t > 0.0]
+    up = max(float(s["velocity"][1:, 2].max()) for s in after)
+    assert up < 0.01 * v0, up / v0
+    # at rest: the target back on the floor, the projectile on the target (no gap opened)
+    last, first = after[-1], r.snapshots[0][1]
+    assert np.abs(last["velocity"][1:]).max() < 0.01 * v0
+    assert abs(last["position"][1, 2] - first["position"][1, 2]) < 1e-4 * A
+    assert abs(last["position"][2, 2] - last["position"][1, 2] - A) < 1e-4 * A

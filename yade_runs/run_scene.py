@@ -433,6 +433,16 @@ class Run:
         self.damping_iterations += iterations
         lam_n = contact_law.dot(lam, normal)
         lam_t = lam - lam_n[:, None] * normal
+        # The dashpot never pulls harder than the elastic force pushes at YADE's contact point
+        # (the overlap volume's centroid, which runs to the deeper side at the slightest tilt:
+        # a net pull there turns the pair further, as cohesion did). 0 < e < 1: that is all
+        # (the no-tension impact zeta was chosen for). e = 0: the rest of the implicit solve's
+        # pull acts at the bodies' centre projected on the contact plane (inverse-mass weighted:
+        # a grain's own centre on a fixed floor), which a tilt moves to the shallower side.
+        # Without it an overdamped contact coasts away at k d / c with the overlap d of its first,
+        # undamped step (~ v dt): 0.08 v for a 10 m/s impact on a resting cube; with it the pair
+        # creeps back to zero overlap and stops.
+        pull = np.minimum(lam_n + fe, 0.0) if math.isinf(plan.zeta) else np.zeros(m)
         lam_n = np.maximum(lam_n, -fe)
         ft, f_tangent = contact_law.friction_forces(ft_prev, normal, v_rel, kt, physics["friction"] * (fe + lam_n),
                                                     dt, lam_t)
@@ -443,6 +453,20 @@ class Run:
                                                                 n_unit + 1)
         f_units += f_coh
         t_units += torque_fix + t_coh
+        pulled = np.flatnonzero(pull < 0.0)
+        if len(pulled):
+            ua, ub = unit_a[pulled], unit_b[pulled]
+            wa, wb = 1.0 / self.unit_mass_pad[ua], 1.0 / self.unit_mass_pad[ub]
+            centre = ((wa[:, None] * pos[ua] + wb[:, None] * (pos[ub] + shift[pulled]))
+                      / np.maximum(wa + wb, 1e-300)[:, None])
+            n_p = normal[pulled]
+            point = centre - contact_law.dot(centre - cp[pulled], n_p)[:, None] * n_p
+            f_pull = pull[pulled, None] * n_p
+            f_p, t_p = contact_law.apply_jacobian_transpose(f_pull, ua, ub, point - pos[ua],
+                                                            point - (pos[ub] + shift[pulled]), n_unit + 1)
+            f_units += f_p
+            t_units += t_p
+            force_b[pulled] += f_pull
         force_b = force_b + coh_force
         for u in np.flatnonzero(np.any(f_units[:n_unit] != 0, axis=1) | np.any(t_units[:n_unit] != 0, axis=1)):
             uid = int(self.unit_id[u])
