@@ -165,3 +165,19 @@ def test_binary_name_follows_its_source(built, monkeypatch, tmp_path):
     before = voro.binary_path()
     monkeypatch.setattr(voro, "SOURCE", copy_)
     assert voro.binary_path() != before and not voro.available()[0]
+
+
+def test_a_point_repeated_is_left_out(built):
+    """A seed on a mirror plane equals its image: voro++ leaves the copy out (as Qhull does), so
+    the cells are those of the distinct points, and a repeated candidate has no cell."""
+    rng = np.random.default_rng(4)
+    points = rng.uniform(0, 6 * D, (300, 3))
+    candidates = np.flatnonzero(np.all((points > 2 * D) & (points < 4 * D), axis=1))
+    once = voronoi_cells(points, candidates, 1e-9 * D, "voro++")
+    twice = voronoi_cells(np.concatenate([points, points[candidates[:3]]]),
+                          np.concatenate([candidates, [300]]), 1e-9 * D, "voro++")
+    n = len(candidates)
+    np.testing.assert_array_equal(twice.region_start[:n + 1], once.region_start)
+    np.testing.assert_allclose(twice.vertices[twice.region_vertex[:once.region_start[-1]]],
+                               once.vertices[once.region_vertex], rtol=0, atol=1e-12 * D)
+    assert list(regions(twice)[n]) == [-1]

@@ -17,6 +17,7 @@
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
 #include <unordered_map>
 #include <vector>
 #include <algorithm>
@@ -65,7 +66,15 @@ int main() {
     int nb[3];
     for (int a = 0; a < 3; a++) nb[a] = std::max(1, (int)std::ceil((hi[a] - lo[a]) / side));
     voro::container con(lo[0], hi[0], lo[1], hi[1], lo[2], hi[2], nb[0], nb[1], nb[2], false, false, false, 8);
-    for (int64_t p = 0; p < n; p++) con.put((int)p, pts[3 * p], pts[3 * p + 1], pts[3 * p + 2]);
+    // a point equal to an earlier one (a seed on a mirror plane and its image) is left out, as
+    // Qhull leaves it; a candidate left out so has no cell (region -1)
+    std::unordered_map<Key, int, KeyHash> exact;
+    exact.reserve((size_t)(2 * n));
+    for (int64_t p = 0; p < n; p++) {
+        Key key;
+        std::memcpy(&key.i, &pts[3 * p], 8); std::memcpy(&key.j, &pts[3 * p + 1], 8); std::memcpy(&key.k, &pts[3 * p + 2], 8);
+        if (exact.emplace(key, (int)p).second) con.put((int)p, pts[3 * p], pts[3 * p + 1], pts[3 * p + 2]);
+    }
 
     // where each particle sits in the container
     std::vector<int> where_ijk(n, -1), where_q(n, -1);
