@@ -102,3 +102,32 @@ def test_killed_run_leaves_a_readable_file_marked_incomplete(tmp_path, sig, code
     if sig == signal.SIGTERM:
         assert len(r.series["time"]) > 0 and r.attrs["steps"] > 0
     assert not [f for f in os.listdir(tmp_path) if f.endswith(".tmp")]
+
+
+def test_run_beyond_the_stable_step_stops_in_one_line_with_an_incomplete_file(tmp_path):
+    """An undamped block held between a floor and a ceiling at 3 x the critical step: each contact
+    step throws it back ~30 times faster; the run stops once it moves a quarter of its size in a
+    step (before YADE's collider meets bodies thrown across the cell): exit 1, one error line with
+    the step and the critical step, the file readable and incomplete."""
+    boxes = [((-0.01, -0.01, -0.002), (0.01, 0.01, 0.0), "walls"),
+             ((-0.01, -0.01, A - 1e-8), (0.01, 0.01, A + 0.002), "walls"),
+             ((0.0, 0.0, -1e-8), (A, A, A - 1e-8), "block")]
+    handmade.write_box_sample(tmp_path / "sample.h5", boxes, {"walls": 0, "block": 1}, 0.02, 0.02)
+    scene = {"sample": {"path": "sample.h5"},
+             "physics": {"gravity": [0.0, 0.0, 0.0], "density": 1000.0, "friction": 0.3, "restitution": 1.0},
+             "groups": {"walls": {"motion": "fixed"},
+                        "block": {"motion": "free", "initial_velocity": [0.0, 0.0, -0.01]}},
+             "run": {"duration": 0.01, "series_interval": 0.001, "monitor": "block"},
+             "yade": {"young": 1e7, "stiffness_length": A, "time_step_safety": 3.0}}
+    path = tmp_path / "scene.toml"
+    handmade.write_scene(path, scene)
+    out = tmp_path / "results.h5"
+    proc = handmade.run_yade(path, out, timeout=120)
+    assert proc.returncode == 1, proc.stderr[-2000:]
+    line = error_line(proc)
+    assert "yade.time_step_safety" in line and "diverged at step" in line and "above the stable step" in line, line
+    assert "= 3 x the critical 2e-05 s" in line, line
+    assert "Traceback" not in proc.stderr
+    results = formats.read_results(out)
+    assert not results.attrs["completed"]
+    assert 0 < results.attrs["steps"] < 100

@@ -50,6 +50,10 @@ TOUCH_DETECTION_MARGIN = 1e-6
 # A cohesive pair that has touched lets go once it has opened by this fraction of the smallest
 # grain size beyond zero overlap.
 COHESION_GAP_FRACTION = 1e-4
+# Divergence guard: the run stops (completed = false, exit 1) once a unit moves by more than this
+# fraction of its size in one step: far beyond any stable step's motion, and before YADE's
+# collider meets bodies thrown across many periods (where it spins in handleBoundInversionPeri).
+DIVERGENCE_FRACTION = 0.25
 FLUSH_SECONDS = 20.0
 PROGRESS_SECONDS = 5.0
 DOF_INDEX = {"x": 0, "y": 1, "z": 2, "rx": 0, "ry": 1, "rz": 2}
@@ -76,6 +80,10 @@ def set_angular_velocity(state, omega):
     state.angMom = Vector3(*momentum)
 
 
+class Diverged(RuntimeError):
+    """The motion blew up: the time step is above the stable one (one-line message)."""
+
+
 def vectors(items):
     """(n, 3) float64 from a list of minieigen Vector3 (or Vector3i)."""
     return np.array([tuple(v) for v in items], dtype=np.float64).reshape(len(items), 3)
@@ -84,10 +92,11 @@ def vectors(items):
 class Run:
     """One YADE simulation of a plan: building, the per-step contact step, recording."""
 
-    def __init__(self, plan, sample, results_path):
+    def __init__(self, plan, sample, results_path, scene_path="<scene>"):
         # self.sample is what YADE builds (the scene's sample, or its periodic tiling);
         # results describe the first plan.n_body bodies, the scene's own.
         self.plan, self.sample, self.original = plan, plan.sample, sample
+        self.scene_path = scene_path
         self.gravity = np.array(plan.scene["physics"]["gravity"], dtype=np.float64)
         self.n_tile = len(plan.tile_offsets)
         self.scene = plan.scene
@@ -185,6 +194,7 @@ class Run:
         self.unit_states = unit_states
         self.unit_mass = np.array([s.mass for s in unit_states])
         self.unit_mass_pad = np.append(self.unit_mass, np.inf)
+        self.unit_size = np.array([u.size for u in plan.units])
         self.unit_inertia = vectors([s.inertia for s in unit_states]) / scale ** 2
         self.inv_mass_pad = np.zeros((n_unit + 1, 3))
         self.inv_mass_pad[:n_unit] = 1.0 / self.unit_mass[:, None]
@@ -312,7 +322,9 @@ class Run:
         record_snap = bool(self.snapshot_times) and t >= self.snapshot_times[0] - 0.5 * dt
         if self.project_step:
             force_b = self.project_contact_step(dt)
-        elif record_row:
+        else:
+            self.check_divergence(dt)
+        if not self.project_step and record_row:
             ids, shift, cp, normal, in_contact, fn_vec, fs_vec = self.gather_contacts()
             self.monitor_force(ids, fn_vec + fs_vec)
             self.contact_counts.append(int(in_contact.sum()))
@@ -323,9 +335,26 @@ class Run:
             self.record_snapshot(t)
             self.snapshot_times.pop(0)
 
+    def check_divergence(self, dt):
+        """Raise :class:`Diverged` if a unit moves by more than ``DIVERGENCE_FRACTION`` of its
+        size in one step (its velocity after the last step times dt)."""
+        plan = self.plan
+        speed = np.linalg.norm(vectors([s.vel for s in self.unit_states]), axis=1) / self.scale
+        moved = speed * dt / self.unit_size
+        worst = int(np.argmax(moved))
+        if moved[worst] <= DIVERGENCE_FRACTION:
+            return
+        critical = float(plan.critical_steps.min())
+        key = "yade.time_step" if self.scene["yade"]["time_step"] > 0 else "yade.time_step_safety"
+        raise Diverged(
+            f"{self.scene_path}: {key}: diverged at step {O.iter} (t = {O.time:.3g} s), unit {worst} "
+            f"({plan.units[worst].group}) moved {moved[worst]:.3g} of its size in a step: time step "
+            f"{dt:.3g} s = {dt / critical:.3g} x the critical {critical:.3g} s, above the stable step")
+
     def project_contact_step(self, dt):
         plan, physics = self.plan, self.scene["physics"]
         ids, shift, cp, normal, in_contact, fn_vec, _ = self.gather_contacts()
+        self.check_divergence(dt)
         m = len(ids)
         self.contact_counts.append(int(in_contact.sum()))
         self.interaction_counts.append(len(O.interactions))
@@ -612,6 +641,9 @@ class Run:
         self.writer.attrs["damping_iterations"] = int(self.damping_iterations)
         self.writer.attrs["project_step_seconds"] = float(self.step_seconds)
         self.writer.close(completed=done)
+        if isinstance(self.error, Diverged):
+            print(f"error: {self.error} (results: completed = false)", file=sys.stderr)
+            return 1
         if self.error is not None:
             raise self.error
         if self.stop_signal is not None:
@@ -654,7 +686,7 @@ def main():
     except formats.FormatError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    run = Run(plan, sample, results_path)
+    run = Run(plan, sample, results_path, scene_path)
     if overrides:
         run.writer.attrs["batch_params"] = json.dumps(overrides)
     import builtins
