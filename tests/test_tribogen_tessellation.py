@@ -356,6 +356,27 @@ def test_lattice_cells_are_cubes_and_trapezo_rhombic_dodecahedra(arrangement, fa
         assert len(mesh.facets) == faces
 
 
+@pytest.mark.parametrize("arrangement", ["cubic", "hexagonal"])
+def test_lattices_between_walls_stay_in_the_box(arrangement):
+    """No lattice point on a wall (its mirror image would be itself, its cell would straddle the
+    wall): the cells end on the walls, and the cubic lattice's cells there are whole cubes."""
+    cfg = resolve_config(variant(grains={"arrangement": arrangement}, domain={"periodic_x": False, "periodic_y": False},
+                                 degradable={"depth": 20e-6}, substrate={"depth": 20e-6}, upper=None,
+                                 cleaning={"min_volume": 0.0, "max_aspect": 1e9, **NO_COLLAPSE}))
+    data = generate(cfg)
+    v = data["vertices"]
+    assert v[:, 0].min() >= -1e-9 * D and v[:, 0].max() <= data["lx"] + 1e-9 * D
+    assert v[:, 1].min() >= -1e-9 * D and v[:, 1].max() <= data["ly"] + 1e-9 * D
+    thickness = cfg["degradable"]["depth"] + cfg["substrate"]["depth"]
+    assert data["volume"].sum() == pytest.approx(data["lx"] * data["ly"] * thickness, rel=5e-3)
+    if arrangement == "cubic":
+        c = data["centroid"]
+        deep = (c[:, 2] > -32e-6) & (c[:, 2] < -20e-6)          # as in the periodic lattice test
+        at_wall = deep & ((c[:, 0] < D) | (c[:, 1] < D))
+        assert at_wall.sum() >= 5
+        np.testing.assert_allclose(data["volume"][at_wall], D ** 3, rtol=1e-6)
+
+
 def test_perturbed_lattice_and_anisotropy_stretch_cells():
     iso = generate(resolve_config(variant(grains={"arrangement": "cubic", "perturbation": 0.3}, upper=None)))
     stretched = generate(resolve_config(variant(grains={"anisotropy": [2.0, 1.0, 1.0]}, upper=None,

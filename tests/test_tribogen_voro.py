@@ -46,6 +46,7 @@ CASES = {
     "rough": small(degradable={"interface": "rough", "depth": 50e-6, "surface": {"std": 2e-6}},
                    substrate={"depth": 20e-6}),
     "cubic": small(grains={"arrangement": "cubic"}),
+    "cubic_walls": small(grains={"arrangement": "cubic"}, domain={"periodic_x": False, "periodic_y": False}),
     "hexagonal": small(grains={"arrangement": "hexagonal", "perturbation": 0.0}),
     "anisotropic": small(grains={"anisotropy": [2.0, 1.0, 1.0]}, domain={"lx": 80e-6}),
     "tiny": from_file("tiny.toml"),

@@ -13,13 +13,20 @@ from __future__ import annotations
 import numpy as np
 
 
-def volume_seeds(arrangement, lx, ly, z_low, z_high, d, perturbation, rng):
+# where a lattice sits across a wall (a non-periodic direction), in its cell: none of its points on
+# the wall, whose mirror image would then be the point itself (the cell would straddle the wall);
+# half a cell for the cubic lattice (its cells end on the wall), off its points' rows for the other
+WALL_SHIFT = {"cubic": (0.5, 0.5), "hexagonal": (0.25, 1.0 / 12.0)}
+
+
+def volume_seeds(arrangement, lx, ly, z_low, z_high, d, perturbation, rng, walls=(False, False)):
     """Seeds filling [0, lx) x [0, ly) x [z_low, z_high) at one seed per d^3.
 
     arrangement : "random" (uniform), "cubic" (simple cubic), "hexagonal" (hexagonal close
     packing, layers ABAB, nearest-neighbour distance a = 2^(1/6) d so that a^3 / sqrt(2) = d^3);
-    perturbation : a_r, every lattice point moved by a random vector of length in [0, a_r d].
-    Returns (n, 3) float64.
+    perturbation : a_r, every lattice point moved by a random vector of length in [0, a_r d];
+    walls : (x, y) True where that direction has walls (a lattice is then shifted off them,
+    :data:`WALL_SHIFT`). Returns (n, 3) float64.
     """
     height = z_high - z_low
     if height <= 0:
@@ -34,22 +41,23 @@ def volume_seeds(arrangement, lx, ly, z_low, z_high, d, perturbation, rng):
     layers = []
     for k in range(nz):
         z = z_low + (k + 0.5) * sz
-        plane = _plane_points(nx, ny, sx, sy, offsets, layer=k)
+        plane = _plane_points(nx, ny, sx, sy, offsets, layer=k, shift=_wall_shift(arrangement, walls))
         layers.append(np.column_stack([plane, np.full(len(plane), z)]))
     pts = np.concatenate(layers)
     return _perturb(pts, perturbation * d, rng)
 
 
-def surface_seeds(arrangement, lx, ly, d, perturbation, rng):
+def surface_seeds(arrangement, lx, ly, d, perturbation, rng, walls=(False, False)):
     """Lateral positions (n, 2) of the seeds placed on a surface, one per d^2 (2.3).
 
-    Random: uniform; lattices: the lattice's own plane (square or triangular), perturbed in-plane.
+    Random: uniform; lattices: the lattice's own plane (square or triangular), perturbed in-plane,
+    shifted off walls as in :func:`volume_seeds`.
     """
     if arrangement == "random":
         n = int(round(lx * ly / d ** 2))
         return rng.uniform((0.0, 0.0), (lx, ly), (n, 2))
     nx, ny, sx, sy, offsets = _lattice_plane(arrangement, lx, ly, d, areal=True)
-    pts = _plane_points(nx, ny, sx, sy, offsets, layer=0)
+    pts = _plane_points(nx, ny, sx, sy, offsets, layer=0, shift=_wall_shift(arrangement, walls))
     if perturbation > 0:
         angle = rng.uniform(0, 2 * np.pi, len(pts))
         radius = rng.uniform(0, perturbation * d, len(pts))
@@ -73,14 +81,20 @@ def _lattice_plane(arrangement, lx, ly, d, areal=False):
     return nx, ny, lx / nx, ly / ny, np.array([[0.0, 0.0], [0.5, 0.5]])
 
 
-def _plane_points(nx, ny, sx, sy, offsets, layer):
+def _wall_shift(arrangement, walls):
+    """The lattice's shift (fractions of its cell) for walls (x, y)."""
+    fx, fy = WALL_SHIFT.get(arrangement, (0.0, 0.0))
+    return np.array([fx if walls[0] else 0.0, fy if walls[1] else 0.0])
+
+
+def _plane_points(nx, ny, sx, sy, offsets, layer, shift=(0.0, 0.0)):
     i, j = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
     base = np.column_stack([i.ravel(), j.ravel()]).astype(np.float64)
     pts = np.concatenate([(base + off) for off in offsets])
     if len(offsets) == 2 and layer % 2 == 1:
         # B layer of the hexagonal close packing: over the centres of half the triangles
         pts = pts + np.array([0.5, 1.0 / 6.0])
-    pts = pts * np.array([sx, sy])
+    pts = (pts + np.asarray(shift)) * np.array([sx, sy])
     return np.mod(pts, [nx * sx, ny * sy])
 
 

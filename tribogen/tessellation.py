@@ -71,8 +71,9 @@ def block_seeds(block, d, arrangement, perturbation, alpha, rng):
     Returns ``(own (n, 3), group (n,) int32, cap (m, 3))``, the cap being the ghosts over the top.
     """
     top = block.top
+    walls = (not block.periodic[0], not block.periodic[1])
     pts = seeding.volume_seeds(arrangement, block.lx, block.ly, block.z_bottom, float(top.heights.max()),
-                               d, perturbation, rng)
+                               d, perturbation, rng, walls)
     pts = pts[pts[:, 2] > block.z_bottom]
 
     if block.interface is not None and block.interface_kind == "rough":
@@ -87,7 +88,7 @@ def block_seeds(block, d, arrangement, perturbation, alpha, rng):
 
     t = top(pts[:, 0], pts[:, 1])
     pts = pts[pts[:, 2] < t - alpha["alpha1"] * d]
-    xy = seeding.surface_seeds(arrangement, block.lx, block.ly, d, perturbation, rng)
+    xy = seeding.surface_seeds(arrangement, block.lx, block.ly, d, perturbation, rng, walls)
     xy = np.mod(xy, [block.lx, block.ly])
     on_top = np.column_stack([xy, top(xy[:, 0], xy[:, 1])])
     t = top(pts[:, 0], pts[:, 1])
