@@ -1,12 +1,13 @@
 #!/usr/bin/env bash
-# All set-up on a fresh Debian 12 machine: Debian's YADE (+ h5py, Siconos for benchmarks) and
-# voro++ (+ g++ to build tribogen's small program on it) with apt, and the project's venv in .venv/.
-# Idempotent: installs only what is missing.
+# All set-up on a fresh Debian 12 machine: Debian's YADE (+ h5py, Siconos for benchmarks, pytest for
+# the test that imports the formats module in YADE's Python) and voro++ (+ g++ to build tribogen's
+# small program on it) with apt, and the project's venv in .venv/. Idempotent: installs only what is
+# missing.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 SUDO=""; [ "$(id -u)" -eq 0 ] || SUDO="sudo"
 need=()
-for p in yade python3-h5py python3-siconos python3-venv voro++-dev g++; do
+for p in yade python3-h5py python3-siconos python3-pytest python3-venv voro++-dev g++; do
   dpkg -s "$p" >/dev/null 2>&1 || need+=("$p")
 done
 if ((${#need[@]})); then
