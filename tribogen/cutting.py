@@ -218,8 +218,8 @@ def hull_cells(vertices, member, member_start, cells, scale):
     """Hulls of the cells ``cells`` (ascending) whose points are ``member[member_start[c]:member_start[c+1]]``.
 
     scale : a length (the grain size) setting the coplanarity tolerance of faces. The hulls are
-    :func:`tribogen.hull.small_hulls`', Qhull's for the sets those leave; a cell whose points
-    are flat (Qhull fails, or the hull's volume is under 1e-15 scale^3) is left out.
+    those of :func:`tribogen.hull.small_hulls`, and Qhull's for the sets it leaves; a cell whose
+    points are flat (Qhull fails, or the hull's volume is under 1e-15 scale^3) is left out.
     """
     cells = np.asarray(cells, dtype=np.int64)
     failed, tcell, tris, eqs = small_hulls(vertices, member, member_start, cells, scale)
