@@ -399,3 +399,72 @@ def contact_point_count(vertices_a, vertices_b, normal, tolerance):
     """How many contact points the NSCD engine would give this pair: 0 to 4 (issue 3, cohesion);
     the length of :func:`contact_points`."""
     return len(contact_points(vertices_a, vertices_b, normal, tolerance))
+
+
+def segment_indices(starts, counts):
+    """Flat indices of the segments [starts[k], starts[k] + counts[k]) one after another, and the
+    segment of each, both (sum(counts),) int64."""
+    total = int(counts.sum())
+    seg = np.repeat(np.arange(len(counts)), counts)
+    first = np.cumsum(counts) - counts
+    return starts[seg] + (np.arange(total) - first[seg]), seg
+
+
+def support_depth(vertices, vertex_offset, body_a, body_b, shift, normal):
+    """Overlap depth along ``normal`` of each contact: ``max(a . n) - min(b . n)`` (m, (m,)).
+
+    vertices : (v, 3) m, world coordinates of every body's vertices, body i's rows
+    ``vertex_offset[i]:vertex_offset[i + 1]``; body_a, body_b : (m,) int64; shift : (m, 3) m, B's
+    periodic image; normal : (m, 3) unit, from A to B. For a face pressed on a face this is the
+    penetration of the volumetric law's overlap slab, whose volume over it is the overlap's area.
+    """
+    m = len(body_a)
+    if m == 0:
+        return np.zeros(0)
+    out = []
+    for body, sign, offset in ((body_a, 1.0, np.zeros((m, 3))), (body_b, -1.0, shift)):
+        starts, counts = vertex_offset[body], vertex_offset[body + 1] - vertex_offset[body]
+        idx, seg = segment_indices(starts, counts)
+        h = sign * dot(vertices[idx] + offset[seg], normal[seg])
+        out.append(np.maximum.reduceat(h, np.cumsum(counts) - counts))
+    return out[0] + out[1]
+
+
+def overlap_thickness(plane_normal, plane_offset, plane_start, plane_count, rot, pos, body_a, body_b,
+                      shift, point, normal):
+    """Thickness of the overlap of each contact along its normal through its contact point, m (m,).
+
+    plane_normal (P, 3), plane_offset (P,) : every body's face planes in its own frame
+    (``n . x <= d`` inside), body i's rows ``plane_start[i]:plane_start[i] + plane_count[i]``;
+    rot (n_body, 3, 3), pos (n_body, 3) m : where the bodies are; body_a, body_b (m,) int64; shift
+    (m, 3) m, B's periodic image; point (m, 3) m, inside both bodies (YADE's contact point, the
+    overlap's centroid); normal (m, 3) unit, from A to B.
+    The line through the point along the normal leaves A at ``t_A`` ahead and B at ``t_B`` behind:
+    the overlap is ``t_A + t_B`` thick there (a face pressed on a face: its penetration; a cube's
+    edge over a step of the floor: the step's height). ``inf`` where no plane faces that way.
+    """
+    m = len(body_a)
+    total = np.zeros(m)
+    for body, direction, offset in ((body_a, 1.0, np.zeros((m, 3))), (body_b, -1.0, shift)):
+        idx, seg = segment_indices(plane_start[body], plane_count[body])
+        b = body[seg]
+        n_world = np.einsum("pij,pj->pi", rot[b], plane_normal[idx])
+        d_world = plane_offset[idx] + dot(n_world, pos[b] + offset[seg])
+        facing = direction * dot(n_world, normal[seg])
+        t = np.where(facing > 1e-9, (d_world - dot(n_world, point[seg])) / np.maximum(facing, 1e-9), np.inf)
+        total += np.minimum.reduceat(t, np.cumsum(plane_count[body]) - plane_count[body])
+    return total
+
+
+def face_planes(vertices, triangles):
+    """(normals (t, 3), offsets (t,)) of a convex body's surface triangles, ``n . x <= d`` inside.
+
+    vertices : (k, 3); triangles : (t, 3) int vertex indices (YADE's ``GetSurfaceTriangulation``),
+    oriented either way: each normal is turned to point away from the vertices' mean.
+    """
+    p0, p1, p2 = (vertices[triangles[:, i]] for i in range(3))
+    n = cross(p1 - p0, p2 - p0)
+    n /= np.linalg.norm(n, axis=1)[:, None]
+    outward = dot(n, p0 - vertices.mean(axis=0)) >= 0
+    n[~outward] *= -1.0
+    return n, dot(n, p0)

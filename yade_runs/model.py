@@ -34,7 +34,9 @@ never pulls (the contact lets go when it reaches zero; :func:`restitution_withou
 e = 0: stiffness-proportional damping ``c = beta k`` with ``beta`` = OVERDAMPING times the
 largest unit's critical step, which overdamps the slowest mode (a heavy block on its contacts)
 and every lighter one; tangentially ``c_t = beta kt``; ``contact_law.solve_damping`` integrates it implicitly, so the step stays at the
-elastic limit.
+elastic limit. These are the coefficients of a face of the smaller body; ``run_scene`` scales
+each contact's by sqrt(k_c / kn), k_c its own stiffness (force over overlap thickness), so that a
+sliver or edge contact keeps its damping ratio instead of a face's dashpot.
 """
 from __future__ import annotations
 

@@ -241,6 +241,14 @@ class Run:
         # each body's vertices in its YADE frame (principal axes about the centroid), for the
         # contact point count of cohesive pairs
         self.local_vertices = [vectors(O.bodies[int(bid)].shape.v) / scale for bid in self.body_id]
+        # and their face planes (surface triangles), for the overlap thickness at a contact point
+        planes = [contact_law.face_planes(v, np.array(O.bodies[int(bid)].shape.GetSurfaceTriangulation(),
+                                                         dtype=np.int64).reshape(-1, 3))
+                  for v, bid in zip(self.local_vertices, self.body_id)]
+        self.plane_normal = np.concatenate([p[0] for p in planes])
+        self.plane_offset = np.concatenate([p[1] for p in planes])
+        self.plane_count = np.array([len(p[1]) for p in planes], dtype=np.int64)
+        self.plane_start = np.cumsum(self.plane_count) - self.plane_count
         self.normal_prev = np.zeros((1, 3))
         self.lam_prev = np.zeros((1, 3))
         self.monitor = self.scene["run"]["monitor"]
@@ -427,7 +435,8 @@ class Run:
             bond_a = bond_b = bond_lever_a = bond_lever_b = np.zeros((m, 3))
         fe = np.where(in_contact, np.linalg.norm(fn_vec, axis=1), 0.0)
         kn, kt, c = model.contact_coefficients(plan, body_a, body_b, self.unit_mass_pad)
-        c = np.where(in_contact, c, 0.0)
+        c = np.where(in_contact, c * np.sqrt(self.stiffness_fraction(in_contact, fe, kn, body_a, body_b,
+                                                                       shift, cp, normal)), 0.0)
 
         # Other forces on the units this step (YADE's elastic normal forces, gravity, applied
         # forces, cohesion), for the free velocity of the implicit damping.
@@ -529,6 +538,37 @@ class Run:
         if len(points) == 0:
             return 0, 0.5 * (va.mean(axis=0) + vb.mean(axis=0))
         return len(points), points.mean(axis=0)
+
+    def stiffness_fraction(self, in_contact, fe, kn, body_a, body_b, shift, cp, normal):
+        """(m,) the normal stiffness of each contact, ``fe / thickness`` of its overlap (the
+        volumetric law's secant stiffness: E / L times the overlap's area), over the nominal ``kn``
+        of a face of the smaller body, at most 1 (1 where it cannot be told).
+
+        The dashpots are made for the nominal stiffness; a sliver contact (a sliding cube's edge
+        meeting the next floor slab at a seam, 1e-3 of a face) got a full face's dashpot along a
+        normal YADE tilts by the sliver's aspect (7e-4 rad), which turned the 20 m/s sliding into
+        a 0.014 m/s approach: impulses of 100 times the weight, a spin, the cube hopping. Scaled
+        by the square root of this fraction, each dashpot keeps the damping ratio designed for
+        its contact's own stiffness.
+        """
+        out = np.ones(len(fe))
+        rows = np.flatnonzero(in_contact & (fe > 0))
+        if len(rows) == 0:
+            return out
+        a, b = body_a[rows], body_b[rows]
+        bodies = np.unique(np.concatenate([a, b]))
+        n_body = len(self.body_states)
+        pos, rot = np.zeros((n_body, 3)), np.zeros((n_body, 3, 3))
+        states = [self.body_states[i] for i in bodies]
+        pos[bodies] = vectors([st.pos for st in states]) / self.scale
+        rot[bodies] = quaternion_matrices(np.array([tuple(st.ori) for st in states],
+                                                   dtype=np.float64).reshape(len(bodies), 4))
+        thickness = contact_law.overlap_thickness(self.plane_normal, self.plane_offset, self.plane_start,
+                                                  self.plane_count, rot, pos, a, b, shift[rows], cp[rows],
+                                                  normal[rows])
+        ratio = fe[rows] / (kn[rows] * thickness)
+        out[rows] = np.where(np.isfinite(ratio) & (thickness > 0), np.clip(ratio, 0.0, 1.0), 1.0)
+        return out
 
     def world_vertices(self, body):
         """(k, 3) m, the vertices of sample body ``body`` where YADE has it now."""
