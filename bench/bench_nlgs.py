@@ -3,6 +3,10 @@
     .venv/bin/python bench/bench_nlgs.py [--piles 5x5x5 8x8x8 24x24x6] [--no-fclib]
                                          [--sample-size 200e-6] [--warmup 300] [--workdir DIR]
                                          [--skip-siconos] [--max-sweeps 20000]
+                                         [--ordering 4] [--acceleration 2]
+
+(``--ordering 4 --acceleration 2``: the fastest matrix-free options, one random permutation
+and Anderson acceleration.)
 
 Problems: the NLGS problem of the shear test of a generated sample (``engine_problem``: about
 2,000 grains at 200 um, captured from the engine after ``--warmup`` steps), every FCLIB problem
@@ -383,7 +387,8 @@ def main(argv=None):
     parser.add_argument("--ordering", type=int, default=0)
     parser.add_argument("--check-every", type=int, default=0)
     parser.add_argument("--acceleration", type=int, default=0,
-                        help="1: NNCG momentum in the matrix-free runs")
+                        help="1: NNCG momentum, 2: Anderson acceleration in the matrix-free "
+                             "runs")
     parser.add_argument("--sample-size", type=float, default=200e-6,
                         help="lx = ly (m) of the generated sample whose shear-test NLGS problem "
                              "is timed (default 200e-6: about 2,000 grains; 0: none)")

@@ -48,6 +48,13 @@ only; the rows are stored permuted): the order contacts come in from the broad p
 is not the best for Gauss-Seidel, a random one takes 5-35% fewer sweeps on the piles, the
 sheared sample and most FCLIB problems.
 
+Acceleration (``acceleration``): 1 = NNCG momentum between sweeps (``_momentum_step``); 2 =
+Anderson acceleration of the sweep map every ANDERSON_STRIDE sweeps with memory
+ANDERSON_MEMORY (``_anderson_step``), safeguarded by a restart whenever the sweep change grows:
+on the bench (bench/bench_nlgs.py) it takes 3-7 times fewer sweeps than plain NLGS on the cube
+piles, the sheared sample and the FCLIB global problems (Spheres-i099: 29 sweeps to 1e-6
+instead of 163) at about 1.3 times the cost of a sweep.
+
 The assembled path (``solve_nlgs_assembled``) runs the same local solver on a local problem
 ``u = W r + q`` given as 3x3 blocks in block-compressed rows (FCLIB local problems, or a global
 problem with a general M condensed to W = H^T M^-1 H).
@@ -618,6 +625,132 @@ def _momentum_step(r, r_start, direction, change_before, move):
     return change
 
 
+ANDERSON_MEMORY = 5
+ANDERSON_STRIDE = 2
+ANDERSON_REGULARISATION = 1e-12
+
+
+@jit
+def _anderson_step(r, r_start, cohesion_of, mu_of, history, prev, gram, state, move):
+    """Anderson acceleration (type II, Walker & Ni 2011) of the sweeps seen as a fixed-point
+    map g = G(x): with f = g - x the change over the last ANDERSON_STRIDE sweeps (x =
+    ``r_start``, g = ``r``), dF and dG the last m = ANDERSON_MEMORY differences of f and of g
+    between two calls, gamma = argmin |f - dF gamma| (normal equations, Tikhonov-regularised,
+    Cholesky) and the new iterate x' = P_K(g - dG gamma), projected contact by contact on its
+    cohesion-shifted cone. Safeguard: a call whose |f| grew against the previous one clears the
+    memory and leaves r alone (the next iterates are plain sweeps until the memory fills again),
+    so a nonsmooth turn (contacts changing status) costs no more than a restart. The move
+    x' - g is left in ``move`` for the caller to scatter into v through M^-1 H; r becomes x'.
+    The convergence test is always made on g, right after a sweep.
+
+    history : (n_c, 2 m, 3) float64, per contact the dF then the dG columns (a ring, so that
+    a call reads each contact's history in one piece); prev : (n_c, 2, 3) f and g of the
+    previous call; gram : (m, m) dF^T dF; state : (4,) float64 [stored columns, ring position
+    of the next column, previous |f|^2, 1 once a call has been made]. Returns True when r was
+    moved."""
+    m = gram.shape[0]
+    n_c = r.shape[0]
+    nf2 = 0.0
+    for c in range(n_c):
+        for k in range(3):
+            d = r[c, k] - r_start[c, k]
+            nf2 += d * d
+    count = int(state[0])
+    j = int(state[1])
+    seen = state[3] != 0.0
+    restart = seen and nf2 > state[2]
+    state[2] = nf2
+    state[3] = 1.0
+    if restart or not seen:
+        state[0] = 0
+        for c in range(n_c):
+            for k in range(3):
+                prev[c, 0, k] = r[c, k] - r_start[c, k]
+                prev[c, 1, k] = r[c, k]
+        return False
+    if count < m:
+        count += 1
+    # ring positions of the stored columns, newest (j) first
+    cols = np.empty(count, dtype=np.int64)
+    for i in range(count):
+        cols[i] = (j - i) % m
+    # one pass: the new column, f and g kept for the next call, the new column's products with
+    # the stored ones, and the right-hand side dF^T f
+    dots = np.zeros(count)
+    b = np.zeros(count)
+    for c in range(n_c):
+        for k in range(3):
+            g = r[c, k]
+            f = g - r_start[c, k]
+            df = f - prev[c, 0, k]
+            history[c, j, k] = df
+            history[c, m + j, k] = g - prev[c, 1, k]
+            prev[c, 0, k] = f
+            prev[c, 1, k] = g
+            for i in range(count):
+                h = history[c, cols[i], k]
+                dots[i] += df * h
+                b[i] += h * f
+    for i in range(count):
+        gram[j, cols[i]] = dots[i]
+        gram[cols[i], j] = dots[i]
+    state[0] = count
+    state[1] = (j + 1) % m
+    if nf2 == 0.0:
+        return False
+    trace = 0.0
+    for i in range(count):
+        trace += gram[cols[i], cols[i]]
+    if not trace > 0.0:
+        return False
+    # Cholesky of the small SPD system (gram + regularisation) gamma = b
+    L = np.zeros((count, count))
+    for i in range(count):
+        for l in range(i + 1):
+            acc = gram[cols[i], cols[l]]
+            if i == l:
+                acc += ANDERSON_REGULARISATION * trace
+            for t in range(l):
+                acc -= L[i, t] * L[l, t]
+            if i == l:
+                if not acc > 0.0:
+                    state[0] = 0
+                    return False
+                L[i, i] = math.sqrt(acc)
+            else:
+                L[i, l] = acc / L[l, l]
+    gamma = np.empty(count)
+    for i in range(count):
+        acc = b[i]
+        for t in range(i):
+            acc -= L[i, t] * gamma[t]
+        gamma[i] = acc / L[i, i]
+    for i in range(count - 1, -1, -1):
+        acc = gamma[i]
+        for t in range(i + 1, count):
+            acc -= L[t, i] * gamma[t]
+        gamma[i] = acc / L[i, i]
+    for c in range(n_c):
+        x0 = r[c, 0]
+        x1 = r[c, 1]
+        x2 = r[c, 2]
+        for i in range(count):
+            col = m + cols[i]
+            x0 -= gamma[i] * history[c, col, 0]
+            x1 -= gamma[i] * history[c, col, 1]
+            x2 -= gamma[i] * history[c, col, 2]
+        coh = cohesion_of[c]
+        p0, p1, p2 = project_cone(x0 + coh, x1, x2, mu_of[c])
+        p0 -= coh
+        move[c, 0] = p0 - r[c, 0]
+        move[c, 1] = p1 - r[c, 1]
+        move[c, 2] = p2 - r[c, 2]
+        r[c, 0] = p0
+        r[c, 1] = p1
+        r[c, 2] = p2
+    return True
+
+
 STALL_SWEEPS = 500
 STALL_FACTOR = 0.8
 MIN_RELAXATION = 0.5
@@ -658,6 +791,7 @@ def _check_interval(check_every, sweeps):
 
 
 NORM_QUAD, NORM_NATURAL, NORM_MAXM = 0, 1, 2
+ACCELERATION_NNCG, ACCELERATION_ANDERSON = 1, 2
 ORDER_PERMUTED = 4
 
 
@@ -691,7 +825,8 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
     natural-map evaluations (norm_kind 1), 0 = adaptive (``_check_interval``); seed : of the
     shuffle; skip_open : visit contacts open at their last visits only every IDLE_VISIT-th
     sweep (``_sweep``); acceleration : 0 none, 1 nonsmooth nonlinear conjugate gradient
-    momentum between sweeps (``_momentum_step``); point_form : use the compact point-contact
+    momentum between sweeps (``_momentum_step``), 2 Anderson acceleration every
+    ANDERSON_STRIDE sweeps (``_anderson_step``); point_form : use the compact point-contact
     rows when every contact is a point contact between rigid bodies (``_point_rows``,
     ``_rigid_bodies``; the same iterates up to rounding, 2.7x less memory per contact);
     stats : None, or (>= 2,) int64 receiving [local solves done, natural-map evaluations].
@@ -751,12 +886,23 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
     best = np.inf
     best_sweep = 0
     r_start = r_work.copy()
-    direction = np.zeros((n_c, 3))
     move = np.zeros((n_c, 3))
+    if acceleration == ACCELERATION_NNCG:
+        direction = np.zeros((n_c, 3))
+    else:
+        direction = np.zeros((0, 3))
+    m_aa = ANDERSON_MEMORY if acceleration == ACCELERATION_ANDERSON else 0
+    history = np.zeros((n_c if m_aa else 0, 2 * m_aa, 3))
+    prev = np.zeros((n_c if m_aa else 0, 2, 3))
+    gram = np.zeros((m_aa, m_aa))
+    aa_state = np.zeros(4)
+    mu_work = rows[:, ROW_MU].copy()
+    cohesion_work = rows[:, ROW_COHESION].copy()
     change_before = 0.0
     while sweeps < max_sweeps:
         _next_order(order, sweeps, ordering)
-        if acceleration:
+        if acceleration == ACCELERATION_NNCG or (acceleration == ACCELERATION_ANDERSON and
+                                                 sweeps % ANDERSON_STRIDE == 0):
             r_start[:] = r_work
         acc[:] = 0.0
         sum_dr, sum_r, done = _sweep(order, point, rows, bodies, v_work, ia, ib, none, r_work,
@@ -780,9 +926,14 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
             best, best_sweep, relaxation = _adapt_relaxation(error, sweeps, best, best_sweep,
                                                              relaxation)
             next_check = sweeps + _check_interval(check_every, sweeps)
-        if acceleration and sweeps < max_sweeps:
+        if acceleration == ACCELERATION_NNCG and sweeps < max_sweeps:
             change_before = _momentum_step(r_work, r_start, direction, change_before, move)
             _scatter_all(point, rows, bodies, v_work, ia, ib, none, move)
+        elif acceleration == ACCELERATION_ANDERSON and sweeps < max_sweeps and \
+                sweeps % ANDERSON_STRIDE == 0:
+            if _anderson_step(r_work, r_start, cohesion_work, mu_work, history, prev, gram,
+                              aa_state, move):
+                _scatter_all(point, rows, bodies, v_work, ia, ib, none, move)
     v[:] = v_work[:n_b]
     r[permutation] = r_work
     if stats is not None:

@@ -254,3 +254,21 @@ def test_unsupported_hdf5_problems_are_refused(name, key, capsys):
 def test_missing_file_is_refused(tmp_path, capsys):
     code, out, err = run_cli(capsys, tmp_path / "nothing.hdf5")
     assert code == 2 and "no such file" in err
+
+
+@pytest.mark.parametrize("name", ["Box_Stacks-i0122-82-5.hdf5", "Spheres-i099-356-679.hdf5"])
+def test_anderson_acceleration_meets_the_tolerance_in_fewer_sweeps(name):
+    """acceleration 2 (solver.nlgs._anderson_step) on FCLIB global problems, matrix-free:
+    the independent numpy error meets 1e-6 in at most 0.6 times the sweeps of plain NLGS
+    (Spheres: 29 against 163, Box_Stacks 19 against 38 when written)."""
+    from solver.fclib import solve_problem
+    problem = read_problem(DATA / name)
+    W, q, mu = reference_local(DATA / name)
+    plain = solve_problem(problem, tolerance=1e-6, path="matrix-free", ordering=4)
+    fast = solve_problem(problem, tolerance=1e-6, path="matrix-free", ordering=4,
+                         acceleration=2)
+    assert contract_error_numpy(W, q, mu, fast.r) <= 1e-6
+    assert contract_error_numpy(W, q, mu, plain.r) <= 1e-6
+    assert fast.iterations <= 0.6 * plain.iterations
+    norm_t = np.linalg.norm(fast.r[:, 1:], axis=1)
+    assert np.all(norm_t <= mu * fast.r[:, 0] * (1 + 1e-12) + 1e-300)

@@ -390,6 +390,70 @@ def test_conjugate_gradient_momentum_reaches_the_same_tolerance_and_stays_in_the
     assert np.linalg.norm(natural_residual_numpy(r, u, problem["mu"])) <= 1e-10 * scale
 
 
+
+@pytest.mark.parametrize("seed,cohesion", [(0, 0.0), (1, 0.0), (2, 0.3)])
+def test_anderson_acceleration_matches_the_dense_reference(seed, cohesion):
+    """acceleration 2: the same solution as the dense projected fixed point (low friction:
+    unique), r' = r + c e_N in the cone, v = v_free + M^-1 H r."""
+    problem, H, inv_mass, W, v_free, q = random_case(seed, n_body=5, n_contact=8,
+                                                     mu_range=(0.05, 0.3))
+    problem["cohesion"][:] = cohesion
+    shift = np.zeros(3 * 8)
+    shift[0::3] = cohesion
+    q_shifted = q - W @ shift
+    reference = dense_projected_fixed_point(W, q_shifted, problem["mu"])
+    u_ref = (W @ reference + q_shifted).reshape(-1, 3)
+    assert np.linalg.norm(natural_residual_numpy(reference.reshape(-1, 3), u_ref,
+                                                 problem["mu"])) < 1e-9
+    v = v_free.copy()
+    sweeps, error = run(problem, v, tol=1e-13, max_sweeps=20000, acceleration=2)
+    assert error <= 1e-13
+    r_shifted = problem["r"].copy()
+    r_shifted[:, 0] += cohesion
+    assert np.allclose(r_shifted.ravel(), reference, atol=1e-7 * np.abs(reference).max())
+    assert np.all(np.linalg.norm(r_shifted[:, 1:], axis=1)
+                  <= problem["mu"] * r_shifted[:, 0] * (1 + 1e-12) + 1e-300)
+    assert np.allclose(v.ravel(), v_free.ravel() + inv_mass @ H @ problem["r"].ravel())
+
+
+def cube_column(n_cube, mass=1.0, side=1.0):
+    """n_cube cubes stacked on a fixed floor, four corner points per face (hyperstatic: the
+    slow case of Gauss-Seidel), a horizontal push on every cube."""
+    corners = [np.array([x, y, -0.5 * side]) for x in (-0.5 * side, 0.5 * side)
+               for y in (-0.5 * side, 0.5 * side)]
+    body_a, body_b, Ha, Hb = [], [], [], []
+    for k in range(n_cube):
+        for p in corners:
+            body_a.append(k - 1)
+            body_b.append(k)
+            Hb.append(point_jacobian(FLOOR_FRAME, p))
+            Ha.append(-point_jacobian(FLOOR_FRAME, p + [0.0, 0.0, side]) if k else
+                      np.zeros((6, 3)))
+    n_c = 4 * n_cube
+    problem = dict(body_a=np.array(body_a, np.int64), body_b=np.array(body_b, np.int64),
+                   Ha=np.array(Ha), Hb=np.array(Hb),
+                   inv_mass=cube_inverse_mass(mass, side, n_cube), w=np.zeros((n_c, 3)),
+                   mu=np.full(n_c, 0.4), cohesion=np.zeros(n_c), r=np.zeros((n_c, 3)))
+    rng = np.random.default_rng(5)
+    v = np.zeros((n_cube, 6))
+    v[:, 2] = -GRAVITY * STEP
+    v[:, :2] = rng.normal(scale=GRAVITY * STEP, size=(n_cube, 2))
+    return problem, v
+
+
+def test_anderson_acceleration_takes_fewer_sweeps_on_a_column_of_cubes():
+    counts = {}
+    for acceleration in (0, 2):
+        problem, v = cube_column(10)
+        sweeps, error = run(problem, v, tol=1e-8, max_sweeps=100000, acceleration=acceleration,
+                            check_every=1)
+        assert error <= 1e-8
+        # the column carries its weight on the floor points (the bottom four contacts)
+        floor = problem["r"][:4, 0].sum()
+        assert floor == pytest.approx(10 * GRAVITY * STEP, rel=1e-5)
+        counts[acceleration] = sweeps
+    assert counts[2] < 0.5 * counts[0], counts
+
 # ------------------------------------------------------------------ point-contact rows, 'Maxm'
 
 def rigid_point_problem(seed, n_body=7, n_contact=18):
