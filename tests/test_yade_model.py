@@ -216,3 +216,48 @@ def test_cubes_sharing_only_an_edge_or_a_corner_get_no_bond():
         assert contact_law.contact_point_count(UNIT_CUBE, other, n, 0.05) == 0, offset
     # a face neighbour still gets 4
     assert contact_law.contact_point_count(UNIT_CUBE, UNIT_CUBE + [1, 0, 0], np.array([1.0, 0, 0]), 0.05) == 4
+
+
+def test_contact_points_lie_on_the_shared_polygon_and_their_mean_is_its_centre():
+    """Where a bond's cohesion acts: the shared square of two offset cubes (corners of the
+    overlap rectangle, at the contact plane), and the crossing of two crossed edges."""
+    upper = UNIT_CUBE + [0.5, 0.3, 1.0]
+    points = contact_law.contact_points(UNIT_CUBE, upper, np.array([0.0, 0.0, 1.0]), 0.05)
+    assert len(points) == 4
+    assert np.allclose(np.sort(points[:, 0]), [0.5, 0.5, 1.0, 1.0])
+    assert np.allclose(np.sort(points[:, 1]), [0.3, 0.3, 1.0, 1.0])
+    assert np.allclose(points[:, 2], 1.0)
+    assert np.allclose(points.mean(axis=0), [0.75, 0.65, 1.0])
+    ridge_x = _on_top(UNIT_CUBE, _rotation([1, 0, 0], math.pi / 4), xy=(0.5, 0.2))
+    below = ridge_x - [0, 0, ridge_x[:, 2].max() - ridge_x[:, 2].min()]      # its top edge at z = 1
+    ridge_y = _on_top(UNIT_CUBE, _rotation([0, 1, 0], math.pi / 4), xy=(0.3, 0.5))
+    crossing = contact_law.contact_points(below, ridge_y, np.array([0.0, 0.0, 1.0]), 0.05)
+    assert len(crossing) == 1 and np.allclose(crossing[0], [0.3, 0.2, 1.0])
+
+
+def test_overlap_thickness_is_the_penetration_along_the_normal_through_the_point():
+    """Two unit cubes pressed 0.01 into each other: 0.01 through any point of the overlap, for a
+    normal tilted by 0.01 rad too (1 / cos); a cube's edge 1e-4 over a floor step: the step."""
+    tri = []
+    for axis in range(3):
+        for side in (0.0, 1.0):
+            idx = [i for i in range(8) if UNIT_CUBE[i, axis] == side]
+            tri += [[idx[0], idx[1], idx[3]], [idx[0], idx[3], idx[2]]]
+    n, d = contact_law.face_planes(UNIT_CUBE - 0.5, np.array(tri))
+    assert np.allclose(np.abs(n).sum(axis=1), 1.0) and np.allclose(d, 0.5)
+    planes = (np.concatenate([n, n]), np.concatenate([d, d]), np.array([0, 12]), np.array([12, 12]))
+    rot = np.stack([np.eye(3), np.eye(3)])
+
+    def thickness(pos_b, point, normal):
+        normal = np.asarray(normal, dtype=np.float64) / np.linalg.norm(normal)
+        return contact_law.overlap_thickness(*planes, rot, np.array([[0.0, 0.0, 0.0], pos_b]), np.array([0]),
+                                             np.array([1]), np.zeros((1, 3)), np.array([point]),
+                                             np.array([normal]))[0]
+
+    assert thickness([0.3, 0.0, 0.99], [0.2, 0.1, 0.495], [0, 0, 1]) == pytest.approx(0.01)
+    tilt = 0.01
+    assert thickness([0.3, 0.0, 0.99], [0.2, 0.1, 0.495], [math.sin(tilt), 0, math.cos(tilt)]) == \
+        pytest.approx(0.01 / math.cos(tilt))
+    # B's front face 1e-4 past A's end face (x = -0.5), its bottom 1e-4 below A's top: the sliver
+    # at a seam, its normal tilted by YADE as the overlap's aspect
+    assert thickness([-0.9999, 0.0, 0.9999], [-0.49995, 0.0, 0.49995], [-7e-4, 0, 1]) == pytest.approx(1e-4, rel=1e-3)
