@@ -435,6 +435,33 @@ def _row_velocity(point, row, v, a, b):
 
 
 @jit
+def _row_normal_velocity(point, row, v, a, b):
+    """u_c[0] alone, computed exactly as ``_row_velocity`` computes it (the same operations in
+    the same order, so the same bits): the take-off test of a contact without impulse."""
+    u0 = row[ROW_OFFSET]
+    if point:
+        la0 = row[POINT_LEVER_A]
+        la1 = row[POINT_LEVER_A + 1]
+        la2 = row[POINT_LEVER_A + 2]
+        lb0 = row[POINT_LEVER_B]
+        lb1 = row[POINT_LEVER_B + 1]
+        lb2 = row[POINT_LEVER_B + 2]
+        g0 = v[b, 0] + v[b, 4] * lb2 - v[b, 5] * lb1 - (v[a, 0] + v[a, 4] * la2 - v[a, 5] * la1)
+        g1 = v[b, 1] + v[b, 5] * lb0 - v[b, 3] * lb2 - (v[a, 1] + v[a, 5] * la0 - v[a, 3] * la2)
+        g2 = v[b, 2] + v[b, 3] * lb1 - v[b, 4] * lb0 - (v[a, 2] + v[a, 3] * la1 - v[a, 4] * la0)
+        f = POINT_FRAME
+        u0 += row[f] * g0 + row[f + 3] * g1 + row[f + 6] * g2
+        return u0
+    if a >= 0:
+        for j in range(6):
+            u0 += row[GENERIC_HA + 3 * j] * v[a, j]
+    if b >= 0:
+        for j in range(6):
+            u0 += row[GENERIC_HB + 3 * j] * v[b, j]
+    return u0
+
+
+@jit
 def _point_push(bodies, v, body, l0, l1, l2, p0, p1, p2, sign):
     """v[body] += sign * M^-1 [p; l x p] for a rigid body (BODY_WIDTH layout)."""
     m0 = sign * (l1 * p2 - l2 * p1)
@@ -580,8 +607,15 @@ def _sweep(order, point, rows, bodies, v, ia, ib, none, r, relaxation, idle, swe
         row = rows[c]
         a = ia[c]
         b = ib[c]
-        u0, u1, u2 = _row_velocity(point, row, v, a, b)
         coh = row[ROW_COHESION]
+        if coh == 0.0 and r[c, 0] == 0.0 and r[c, 1] == 0.0 and r[c, 2] == 0.0 and \
+                _row_normal_velocity(point, row, v, a, b) >= 0.0:
+            # no impulse and separating: the local solve would return r = 0 (take-off), so
+            # nothing changes but the idle count (the common case of a loose sample)
+            updates += 1
+            idle[c] += 1
+            continue
+        u0, u1, u2 = _row_velocity(point, row, v, a, b)
         was_open = r[c, 0] + coh == 0.0
         d0, d1, d2 = _update_contact(row, ROW_W, row[ROW_SINGULAR] != 0.0, c, u0, u1, u2,
                                      row[ROW_MU], coh, r, relaxation)
