@@ -471,16 +471,12 @@ class Run:
         self.damping_iterations += iterations
         lam_n = contact_law.dot(lam, normal)
         lam_t = lam - lam_n[:, None] * normal
-        # The dashpot never pulls harder than the elastic force pushes at YADE's contact point
-        # (the overlap volume's centroid, which runs to the deeper side at the slightest tilt:
-        # a net pull there turns the pair further, as cohesion did). 0 < e < 1: that is all
-        # (the no-tension impact zeta was chosen for). e = 0: the rest of the implicit solve's
-        # pull acts at the bodies' centre projected on the contact plane (inverse-mass weighted:
-        # a grain's own centre on a fixed floor), which a tilt moves to the shallower side.
-        # Without it an overdamped contact coasts away at k d / c with the overlap d of its first,
-        # undamped step (~ v dt): 0.08 v for a 10 m/s impact on a resting cube; with it the pair
-        # creeps back to zero overlap and stops.
-        pull = np.minimum(lam_n + fe, 0.0) if math.isinf(plan.zeta) else np.zeros(m)
+        # The dashpot never pulls harder than the elastic force pushes: the total normal force
+        # does not pull. (Letting the implicit dashpot pull beyond it, for restitution 0, stops
+        # the chain bounce of impact_10ms but makes every separating contact sticky: c = beta k
+        # with beta ~ 1 us resists 1 m/s shearing like an overlap of ~1 um, and the tiny shear
+        # test's friction went from 0.49-0.57 to 1.35-3.0. Not done: the chain still bounces at
+        # ~ dt / beta of the impact speed.)
         lam_n = np.maximum(lam_n, -fe)
         ft, f_tangent = contact_law.friction_forces(ft_prev, normal, v_rel, kt, physics["friction"] * (fe + lam_n),
                                                     dt, lam_t)
@@ -491,20 +487,6 @@ class Run:
                                                                 n_unit + 1)
         f_units += f_coh
         t_units += torque_fix + t_coh
-        pulled = np.flatnonzero(pull < 0.0)
-        if len(pulled):
-            ua, ub = unit_a[pulled], unit_b[pulled]
-            wa, wb = 1.0 / self.unit_mass_pad[ua], 1.0 / self.unit_mass_pad[ub]
-            centre = ((wa[:, None] * pos[ua] + wb[:, None] * (pos[ub] + shift[pulled]))
-                      / np.maximum(wa + wb, 1e-300)[:, None])
-            n_p = normal[pulled]
-            point = centre - contact_law.dot(centre - cp[pulled], n_p)[:, None] * n_p
-            f_pull = pull[pulled, None] * n_p
-            f_p, t_p = contact_law.apply_jacobian_transpose(f_pull, ua, ub, point - pos[ua],
-                                                            point - (pos[ub] + shift[pulled]), n_unit + 1)
-            f_units += f_p
-            t_units += t_p
-            force_b[pulled] += f_pull
         force_b = force_b + coh_force
         for u in np.flatnonzero(np.any(f_units[:n_unit] != 0, axis=1) | np.any(t_units[:n_unit] != 0, axis=1)):
             uid = int(self.unit_id[u])
