@@ -257,3 +257,30 @@ def test_restitution_zero_contact_does_not_stick_when_it_opens(tmp_path):
     k, m = YOUNG * A, DENSITY * A ** 3
     v_end = float(final_snapshot(r)["velocity"][1, 2])
     assert v0 * (1 - 1e-6) <= v_end <= math.sqrt(v0 ** 2 + k * depth ** 2 / m) * (1 + 1e-6), v_end / v0
+
+
+def test_cube_sliding_over_the_periodic_floor_seam_keeps_x_equal_v_t(tmp_path):
+    """A cube sliding frictionless at v on a floor slab spanning a periodic x period, its front
+    meeting the seam 1e-8 m past it on a step: the next slab's first overlap is a sliver whose
+    normal YADE tilts by its aspect (static overlap / 1e-8 m = 0.1). With a face's dashpot on it
+    the sliding became an approach, the cube was kicked up and lost speed; now x = x0 + v t and
+    the floor carries the weight."""
+    v, dt, lx = 2.0, 5e-6, 4 * A
+    x0 = lx - 20 * v * dt + 1e-8 - A          # the front reaches lx + 1e-8 m at step 20
+    duration = 200 * dt
+    boxes = [((0.0, -0.001, -0.001), (lx, 0.002, 0.0), "floor"), box_at(x0, 0.0, -STATIC_OVERLAP, "cube")]
+    scene = {"physics": {"gravity": [0.0, 0.0, -G], "density": DENSITY, "friction": 0.0, "restitution": 0.0},
+             "groups": {"floor": {"motion": "fixed"},
+                        "cube": {"motion": "free", "initial_velocity": [v, 0.0, 0.0]}},
+             "run": {"duration": duration, "series_interval": dt, "snapshot_times": [0.0, duration],
+                     "monitor": "floor"},
+             "yade": {"time_step": dt}}
+    r = run_scene(tmp_path, boxes, ["floor", "cube"], scene, lx=lx, ly=0.02, periodic_x=True, name="seam")
+    first, last = r.snapshots[0][1], final_snapshot(r)
+    moved = last["position"][1] - first["position"][1]
+    assert abs(moved[0] - v * duration) < 1e-4 * A, (moved[0] - v * duration) / A
+    assert abs(moved[2]) < 1e-4 * A, moved[2] / A
+    weight = DENSITY * A ** 3 * G
+    fz = -r.series["force"][:, 2]
+    # (a face's dashpot on the sliver: 89 times the weight at the seam, then the cube hopping)
+    assert fz.max() < 3 * weight and fz[len(fz) // 2:].mean() == pytest.approx(weight, rel=0.01), fz.max() / weight
