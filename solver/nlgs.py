@@ -665,7 +665,7 @@ ANDERSON_REGULARISATION = 1e-12
 
 
 @jit
-def _anderson_step(r, r_start, cohesion_of, mu_of, history, prev, gram, state, move):
+def _anderson_step(r, r_start, cohesion_of, mu_of, history, prev, gram, state, quiet, move):
     """Anderson acceleration (type II, Walker & Ni 2011) of the sweeps seen as a fixed-point
     map g = G(x): with f = g - x the change over the last ANDERSON_STRIDE sweeps (x =
     ``r_start``, g = ``r``), dF and dG the last m = ANDERSON_MEMORY differences of f and of g
@@ -680,8 +680,11 @@ def _anderson_step(r, r_start, cohesion_of, mu_of, history, prev, gram, state, m
     history : (n_c, 2 m, 3) float64, per contact the dF then the dG columns (a ring, so that
     a call reads each contact's history in one piece); prev : (n_c, 2, 3) f and g of the
     previous call; gram : (m, m) dF^T dF; state : (4,) float64 [stored columns, ring position
-    of the next column, previous |f|^2, 1 once a call has been made]. Returns True when r was
-    moved."""
+    of the next column, previous |f|^2, 1 once a call has been made]; quiet : (n_c,) int64,
+    calls in a row at which the contact had no impulse before and after the sweeps: from m + 1
+    on its stored columns and f, g are all zero and it moves nothing, so the call skips it (but
+    for zeroing its new column) -- the same iterates, at a fraction of the cost when most
+    contacts are open (the sheared sample: 86%). Returns True when r was moved."""
     m = gram.shape[0]
     n_c = r.shape[0]
     nf2 = 0.0
@@ -689,6 +692,12 @@ def _anderson_step(r, r_start, cohesion_of, mu_of, history, prev, gram, state, m
         for k in range(3):
             d = r[c, k] - r_start[c, k]
             nf2 += d * d
+        if r[c, 0] == 0.0 and r[c, 1] == 0.0 and r[c, 2] == 0.0 and r_start[c, 0] == 0.0 and \
+                r_start[c, 1] == 0.0 and r_start[c, 2] == 0.0:
+            if quiet[c] <= m:
+                quiet[c] += 1
+        else:
+            quiet[c] = 0
     count = int(state[0])
     j = int(state[1])
     seen = state[3] != 0.0
@@ -698,6 +707,8 @@ def _anderson_step(r, r_start, cohesion_of, mu_of, history, prev, gram, state, m
     if restart or not seen:
         state[0] = 0
         for c in range(n_c):
+            if quiet[c] > m:
+                continue
             for k in range(3):
                 prev[c, 0, k] = r[c, k] - r_start[c, k]
                 prev[c, 1, k] = r[c, k]
@@ -713,6 +724,11 @@ def _anderson_step(r, r_start, cohesion_of, mu_of, history, prev, gram, state, m
     dots = np.zeros(count)
     b = np.zeros(count)
     for c in range(n_c):
+        if quiet[c] > m:
+            for k in range(3):
+                history[c, j, k] = 0.0
+                history[c, m + j, k] = 0.0
+            continue
         for k in range(3):
             g = r[c, k]
             f = g - r_start[c, k]
@@ -765,6 +781,11 @@ def _anderson_step(r, r_start, cohesion_of, mu_of, history, prev, gram, state, m
             acc -= L[t, i] * gamma[t]
         gamma[i] = acc / L[i, i]
     for c in range(n_c):
+        if quiet[c] > m:
+            move[c, 0] = 0.0
+            move[c, 1] = 0.0
+            move[c, 2] = 0.0
+            continue
         x0 = r[c, 0]
         x1 = r[c, 1]
         x2 = r[c, 2]
@@ -930,6 +951,7 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
     prev = np.zeros((n_c if m_aa else 0, 2, 3))
     gram = np.zeros((m_aa, m_aa))
     aa_state = np.zeros(4)
+    quiet = np.zeros(n_c if m_aa else 0, dtype=np.int64)
     mu_work = rows[:, ROW_MU].copy()
     cohesion_work = rows[:, ROW_COHESION].copy()
     change_before = 0.0
@@ -966,7 +988,7 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
         elif acceleration == ACCELERATION_ANDERSON and sweeps < max_sweeps and \
                 sweeps % ANDERSON_STRIDE == 0:
             if _anderson_step(r_work, r_start, cohesion_work, mu_work, history, prev, gram,
-                              aa_state, move):
+                              aa_state, quiet, move):
                 _scatter_all(point, rows, bodies, v_work, ia, ib, none, move)
     v[:] = v_work[:n_b]
     r[permutation] = r_work
