@@ -179,12 +179,6 @@ def _first(mapping, names):
 # to a row's cause while that case still fails or warns on that engine. Engines are not edited
 # here: each names what its owner would change.
 DIAGNOSES = {
-    ("periodic_crossing", "yade"): (
-        "the cubes fall behind x = v t by 0.078 d over the run since YADE runs in its own length "
-        "unit (before: within 1e-4 of v t, with hops of 0.005 d at the floor's periodic seam): the "
-        "floor now takes vertical impulses of up to 240 times the row's weight (72 N) with "
-        "horizontal parts up to 0.4% of them, in 11 of 201 rows: the cubes hop at the seam and "
-        "lose speed; why the seam contacts got stiffer is not isolated"),
     ("mass_ratio_1_1000", "nscd"): (
         "reaction right (a 'quad' stop must also pass the natural-map error: nscd.natural_check); "
         "the steps that miss are the first ones of the settling, where Gauss-Seidel shrinks the "
@@ -193,9 +187,11 @@ DIAGNOSES = {
         "Gauss-Seidel on a 20-high column: the weight travels one contact layer per sweep, so steps "
         "hit the 1000-sweep cap; penetration and reaction still within 1e-5 and 1e-3"),
     ("impact_10ms", "yade"): (
-        "restitution 0 not met: both cubes leave the floor upward after the 10 m/s impact; "
-        "yade_runs' e = 0 damping c = beta k (beta = the largest unit's critical step) critically "
-        "damps one contact, not the projectile-target-floor chain"),
+        "restitution 0 not met: both cubes leave the floor upward after the 10 m/s impact at about "
+        "dt / beta of its speed: the overlap of the contact's first, undamped step (~ v dt) is "
+        "released at k d / c = d / beta, and the dashpot may not pull (a dashpot that pulls stops "
+        "the bounce but makes opening contacts sticky: the tiny shear test's friction rose from "
+        "0.49 to 1.35-3.0; one bounded at 1/4 of the elastic force bounces 0.004 v but gives 0.72)"),
     ("slivers_shear", "nscd"): (
         "penetration stays at 0.2% of the smaller cell; the steps that miss the tolerance end at "
         "the 1000-sweep cap at 500 MPa (edge-edge contacts between small cells carry one point "
@@ -207,19 +203,9 @@ DIAGNOSES = {
         "vertex contacts (V ~ delta^3) at this stiffness"),
     ("shear_dt_x10", "yade"): (
         "expected for an explicit scheme: time_step_safety 3 puts the step at 3 x the critical "
-        "2 sqrt(m/k) and the motion diverges within a few steps; YADE's collider then spins in "
-        "InsertionSortCollider::handleBoundInversionPeri (gdb) on bodies thrown across many "
-        "periods, so the run was killed by hand after 12 min (no rows written)"),
-    ("cohesion_tension_below", "yade"): (
-        "lets go at half the threshold, and at a quarter of it (holds with no pull): the free "
-        "blocks tilt (normals 0.03 off vertical by step 500) and the vertical bonds open; bonds "
-        "are counted per shared face (tested). A candidate cause, not checked: YADE has one contact "
-        "point per pair, so a bond's cohesion acts at its centre and the blocks peel, where the "
-        "NSCD engine spreads it over 4 points (the bonded pair of the tests has its rotations "
-        "blocked)"),
-    ("cohesion_tension_above", "yade"): (
-        "lets go as it should; the energy rise is the elastic energy of the overlaps the bonds "
-        "held (penalty energy is not in E), released when they break"),
+        "2 sqrt(m/k) and the motion diverges within a few steps; yade_runs' divergence guard "
+        "stops the run there with one error line (a unit moved over 1/4 of its size in a step), "
+        "results completed = false, where YADE's collider used to spin until killed"),
     ("fclib_rockpile", "nscd"): (
         "NLGS stalls: 100,000 sweeps leave the natural-map error between 3e-4 and 1e-3 (two "
         "solver versions of the night); the problem is ill-conditioned for Gauss-Seidel, as the "
