@@ -51,9 +51,10 @@ sheared sample and most FCLIB problems.
 Acceleration (``acceleration``): 1 = NNCG momentum between sweeps (``_momentum_step``); 2 =
 Anderson acceleration of the sweep map every ANDERSON_STRIDE sweeps with memory
 ANDERSON_MEMORY (``_anderson_step``), safeguarded by a restart whenever the sweep change grows:
-on the bench (bench/bench_nlgs.py) it takes 3-7 times fewer sweeps than plain NLGS on the cube
-piles, the sheared sample and the FCLIB global problems (Spheres-i099: 29 sweeps to 1e-6
-instead of 163) at about 1.3 times the cost of a sweep.
+on the bench (bench/bench_nlgs.py, ordering 4) it takes 2-7 times fewer sweeps than plain NLGS
+on the cube piles, the sheared sample and the FCLIB global problems (to 1e-4: the sample 206
+instead of 858, the 24x24x6 pile 1231 instead of 2696; Spheres-i099 29 sweeps to 1e-6 instead
+of 163), each sweep costing 1.1-1.4 times a plain one.
 
 The assembled path (``solve_nlgs_assembled``) runs the same local solver on a local problem
 ``u = W r + q`` given as 3x3 blocks in block-compressed rows (FCLIB local problems, or a global
