@@ -441,7 +441,7 @@ def contract_error(local, r):
 def solve_problem(problem, tolerance=1e-6, max_sweeps=100000, path="auto", relaxation=1.0,
                   ordering=0, check_every=0, acceleration=0):
     """Solve a Local/GlobalProblem from zero; returns Solution (error on the local form).
-    ``acceleration`` (1 = NNCG momentum) applies to the matrix-free path only."""
+    ``acceleration`` (1 = NNCG momentum, 2 = Anderson) applies to the matrix-free path only."""
     _warm_up()
     n_c = problem.n_contact
     body = body_form(problem) if isinstance(problem, GlobalProblem) and path != "assembled" \
@@ -499,8 +499,10 @@ def main(argv=None):
                         help="auto: matrix-free for a global problem with block-diagonal M, "
                              "else assembled W")
     parser.add_argument("--relaxation", type=float, default=1.0, help="omega in (0, 2]")
-    parser.add_argument("--acceleration", action="store_true",
-                        help="conjugate-gradient momentum between sweeps (matrix-free path)")
+    parser.add_argument("--acceleration", nargs="?", const="nncg", default="none",
+                        choices=("none", "nncg", "anderson"),
+                        help="between sweeps (matrix-free path): nonsmooth conjugate-gradient "
+                             "momentum (the flag alone: nncg) or Anderson acceleration")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--save-reactions", metavar="R.npy",
                         help="write r as a (contacts, 3) float64 .npy")
@@ -516,7 +518,7 @@ def main(argv=None):
             raise FormatError(args.problem, "--path",
                               "matrix-free needs a global problem with block-diagonal M")
         solution = solve_problem(problem, args.tolerance, args.max_sweeps, args.path,
-                                 args.relaxation, acceleration=int(args.acceleration))
+                                 args.relaxation, acceleration={"none": 0, "nncg": 1, "anderson": 2}[args.acceleration])
     except FormatError as error:
         print(error, file=sys.stderr)
         return 2

@@ -52,6 +52,7 @@ ROUND_OFF_GAP = 1e-10
 NORM_KINDS = {"quad": 0, "natural": 1, "maxm": 2}     # solver.nlgs NORM_QUAD, _NATURAL, _MAXM
 NATURAL = NORM_KINDS["natural"]
 ORDERINGS = {"forward": 0, "symmetric": 1, "shuffled": 2, "backward": 3, "permuted": 4}  # solver.nlgs
+ACCELERATIONS = {False: 0, True: 1, "nncg": 1, "anderson": 2}                    # solve_nlgs acceleration
 # Below this many candidate pairs the narrow phase runs serially: a parallel region costs a
 # thread wake-up per step, which small scenes (and loaded machines) do not repay.
 PARALLEL_PAIRS = 512
@@ -339,7 +340,7 @@ class Engine:
         self.norm_kind = NORM_KINDS[nscd["norm"]]
         self.natural_check = bool(nscd["natural_check"]) and self.norm_kind != NATURAL
         self.ordering = ORDERINGS[nscd["ordering"]]
-        self.acceleration = int(bool(nscd["acceleration"]))
+        self.acceleration = ACCELERATIONS[nscd["acceleration"]]
         self.check_every = int(nscd["check_every"])
         smallest = float(model.shape_size.min())
         self.alert = float(nscd["alert_distance"]) or 0.05 * smallest

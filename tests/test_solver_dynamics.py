@@ -125,8 +125,8 @@ def test_every_ordering_carries_a_stack_of_five_cubes(tmp_path, ordering):
     assert engine.monitor_impulse[2] / engine.h == pytest.approx(-weight, rel=1e-3)
 
 
-@pytest.mark.parametrize("natural_check", [True, False])
-def test_heavy_cube_on_light_ones_floor_carries_the_weight(tmp_path, natural_check):
+@pytest.mark.parametrize("natural_check,acceleration", [(True, False), (False, False), (True, "anderson")])
+def test_heavy_cube_on_light_ones_floor_carries_the_weight(tmp_path, natural_check, acceleration):
     # mass ratio 1:1000 (comparisons.hard_cases 'mass_ratio_1_1000'): three light cubes under
     # one 1000 times denser; default NLGS settings ('quad' 1e-4, 1000 sweeps). Gauss-Seidel
     # contracts by ~1 - 3e-4 per sweep here (1-D estimate), so a small relative change is no
@@ -141,7 +141,8 @@ def test_heavy_cube_on_light_ones_floor_carries_the_weight(tmp_path, natural_che
         {"floor": {"motion": "fixed"}, "light": {"motion": "free"},
          "heavy": {"motion": "free", "density": 1000 * density}},
         {"gravity": [0, 0, -G], "friction": 0.3, "density": density},
-        nscd={"time_step": 1e-4, "natural_check": natural_check}, monitor="floor")
+        nscd={"time_step": 1e-4, "natural_check": natural_check, "acceleration": acceleration},
+        monitor="floor")
     weight = 1003 * density * side ** 3 * G
     start = state.position.copy()
     reactions = []
@@ -276,19 +277,26 @@ def test_applied_torque_on_a_partly_blocked_rigid_body(tmp_path):
 
 
 def test_warm_start_carries_impulses_across_steps_and_a_verlet_rebuild(tmp_path):
-    # two cubes stacked and one alone, resting: once settled, last step's impulses are the
-    # solution of this step, so NLGS needs a sweep or two where a cold start needs ~150;
-    # a rebuild of the Verlet list (new pair numbering) must not lose them
+    # two cubes stacked and one alone, resting: warm-started from last step's impulses NLGS needs
+    # a few sweeps where a cold start needs ~150; a rebuild of the Verlet list (new pair
+    # numbering) must not lose them: the same steps with and without a rebuild take the same
+    # sweeps and give the same impulses (a lost warm start costs a cold start's sweeps)
     cubes = [(synthetic.box_vertices(c, HALF), "b") for c in ([0.3, 0, CUBE / 2], [0, 0, CUBE / 2],
                                                               [0, 0, 1.5 * CUBE])]
-    engine, state, model = make_engine(
-        tmp_path, [floor()] + cubes, {"floor": {"motion": "fixed"}, "b": {"motion": "free"}},
-        {"gravity": [0, 0, -G], "friction": 0.5},
-        nscd={"time_step": 1e-3, "tolerance": 1e-10, "max_iterations": 20000})
-    cold = engine.step(state).sweeps
-    for _ in range(3):
-        engine.step(state)
-    engine.verlet.build(engine.geometry, engine.moving, engine.step_alert)
-    engine._renumber_previous()
-    sweeps = [engine.step(state).sweeps for _ in range(2)]
-    assert cold > 50 and max(sweeps) <= 3
+    runs = []
+    for rebuild in (False, True):
+        engine, state, model = make_engine(
+            tmp_path / str(rebuild), [floor()] + cubes, {"floor": {"motion": "fixed"}, "b": {"motion": "free"}},
+            {"gravity": [0, 0, -G], "friction": 0.5},
+            nscd={"time_step": 1e-3, "tolerance": 1e-10, "max_iterations": 20000})
+        cold = engine.step(state).sweeps
+        warm = [engine.step(state).sweeps for _ in range(3)]
+        if rebuild:
+            engine.verlet.build(engine.geometry, engine.moving, engine.step_alert)
+            engine._renumber_previous()
+        after = [engine.step(state).sweeps for _ in range(3)]
+        runs.append((cold, warm, after, engine.r[:engine.n_contact].copy()))
+    (cold, warm, after, r), (_, _, after_rebuilt, r_rebuilt) = runs
+    assert cold > 50 and max(warm + after) < cold / 10
+    assert after_rebuilt == after
+    np.testing.assert_allclose(r_rebuilt, r, rtol=0, atol=1e-12 * np.abs(r).max())

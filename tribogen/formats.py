@@ -401,7 +401,10 @@ SCENE_SPEC = {
         "ordering": _Spec("forward", _choice("forward", "symmetric", "shuffled", "backward", "permuted"),
                           "NLGS contact order per sweep (permuted: one seeded random order per step, "
                           "rows stored in it)"),
-        "acceleration": _Spec(False, _boolean, "nonsmooth conjugate-gradient momentum between NLGS sweeps"),
+        "acceleration": _Spec(False, lambda v: None if isinstance(v, bool) or v in ("nncg", "anderson")
+                              else 'must be false, true (= "nncg") or "anderson"',
+                              "between NLGS sweeps: nonsmooth conjugate-gradient momentum (true or "
+                              "\"nncg\") or Anderson acceleration of the sweep map (\"anderson\")"),
         "check_every": _Spec(0, lambda v: None if isinstance(v, int) and not isinstance(v, bool) and v >= 0
                              else "must be an integer >= 0", "sweeps between natural-map checks; 0 = adaptive"),
         "alert_distance": _Spec(0.0, _nonneg, "m; 0 = 5% of the smallest grain size"),
