@@ -513,7 +513,7 @@ class Engine:
             if error > self.tolerance:
                 v_free[:] = v_start             # the kernel adds the warm start (r) itself
                 more, error = self._sweeps(problem, v_free, law, self.max_sweeps - sweeps, NATURAL,
-                                           seed, 1)
+                                           seed, max(self.acceleration, 1))
                 sweeps += more
         return sweeps, error
 
