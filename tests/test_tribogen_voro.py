@@ -16,24 +16,10 @@ from tribogen.polyhedra import cells_volume_centroid, fan_tetrahedra
 from tribogen.sample import generate
 from tribogen.tessellation import choose_backend, voronoi_cells
 
+# the small bi-periodic sample of the tessellation tests, and its variants
+from tests.test_tribogen_tessellation import BASE as SMALL, D, variant as small  # noqa: F401
+
 ROOT = Path(__file__).parents[1]
-D = 10e-6
-SMALL = {
-    "seed": 3,
-    "domain": {"lx": 60e-6, "ly": 50e-6, "periodic_x": True, "periodic_y": True},
-    "grains": {"size": D},
-    "surface": {"std": 1e-6, "modes": [1, 1], "decay": [2.0, 2.0], "grid": [32, 32]},
-    "degradable": {"depth": 20e-6},
-    "substrate": {"depth": 10e-6},
-    "upper": {"depth": 10e-6, "gap": 1e-6},
-}
-
-
-def small(**tables):
-    cfg = copy.deepcopy(SMALL)
-    for name, table in tables.items():
-        cfg.setdefault(name, {}).update(table)
-    return cfg
 
 
 def from_file(name):
