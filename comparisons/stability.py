@@ -182,10 +182,19 @@ DIAGNOSES = {
     ("mass_ratio_1_1000", "nscd"): (
         "reaction right (a 'quad' stop must also pass the natural-map error: nscd.natural_check); "
         "the steps that miss are the first ones of the settling, where Gauss-Seidel shrinks the "
-        "error by only ~1 - 3e-4 per sweep on a 1:1000 column and the 1000-sweep cap ends them"),
+        "error by only ~1 - 3e-4 per sweep on a 1:1000 column and the 1000-sweep cap ends them; "
+        "with nscd.acceleration = \"anderson\" every step meets the tolerance (measured 2026-12-17)"),
     ("stack_20", "nscd"): (
         "Gauss-Seidel on a 20-high column: the weight travels one contact layer per sweep, so steps "
-        "hit the 1000-sweep cap; penetration and reaction still within 1e-5 and 1e-3"),
+        "hit the 1000-sweep cap; penetration and reaction still within 1e-5 and 1e-3 (with "
+        "nscd.acceleration = \"anderson\": 6 of 200 steps at the cap instead of 8)"),
+    ("cohesion_tension_below", "nscd"): (
+        "holds; one step (t = 5.2 ms, after the load ramp) ends at the 1000-sweep cap with the "
+        "natural-map error at 1.04e-4 for a tolerance of 1e-4; with nscd.acceleration = "
+        "\"anderson\" every step meets it"),
+    ("cohesion_tension_above", "nscd"): (
+        "lets go as it should; one step ends at the sweep cap with the error at 3.5e-4 (also with "
+        "Anderson acceleration: 2.8e-4)"),
     ("impact_10ms", "yade"): (
         "restitution 0 not met: both cubes leave the floor upward after the 10 m/s impact at about "
         "dt / beta of its speed: the overlap of the contact's first, undamped step (~ v dt) is "
@@ -198,8 +207,8 @@ DIAGNOSES = {
         "each, so the load paths are long)"),
     ("slivers_shear", "yade"): (
         "runs to the end since YADE works in its own length unit (in metres it died in its first "
-        "steps: heap corruption in CGAL); a sliver is pushed through its neighbour (1.55 um "
-        "edge-edge, the whole smaller cell) at 500 MPa: the volumetric law is soft for edge and "
+        "steps: heap corruption in CGAL); a sliver is pushed through its neighbour (edge-edge, "
+        "0.9 of the smaller cell) at 500 MPa: the volumetric law is soft for edge and "
         "vertex contacts (V ~ delta^3) at this stiffness"),
     ("shear_dt_x10", "yade"): (
         "expected for an explicit scheme: time_step_safety 3 puts the step at 3 x the critical "
