@@ -269,9 +269,12 @@ def plot(table, path, cost="cpu"):
                            label=f"{engine} reference run")
         ax.set_xscale("log")
         ax.set_yscale("log")
-        # a decade or less of data: matplotlib labels the minor ticks too, and they overlap
-        for axis in (ax.xaxis, ax.yaxis):
-            axis.set_major_locator(LogLocator(base=10.0, subs=(1.0, 2.0, 5.0)))
+        # a decade or less of data: matplotlib labels the minor ticks too, and they overlap;
+        # labels at 1-2-5 up to two decades, at the decades beyond (1-2-5 labels crowd there)
+        for axis, limits in ((ax.xaxis, ax.get_xlim()), (ax.yaxis, ax.get_ylim())):
+            decades = math.log10(max(limits) / min(limits)) if min(limits) > 0 else 0.0
+            subs = (1.0, 2.0, 5.0) if decades <= 2.0 else (1.0,)
+            axis.set_major_locator(LogLocator(base=10.0, subs=subs))
             axis.set_major_formatter(FuncFormatter(lambda value, _: f"{value:g}"))
             axis.set_minor_formatter(NullFormatter())
         ax.set_xlabel(label)
