@@ -410,26 +410,6 @@ def segment_indices(starts, counts):
     return starts[seg] + (np.arange(total) - first[seg]), seg
 
 
-def support_depth(vertices, vertex_offset, body_a, body_b, shift, normal):
-    """Overlap depth along ``normal`` of each contact: ``max(a . n) - min(b . n)`` (m, (m,)).
-
-    vertices : (v, 3) m, world coordinates of every body's vertices, body i's rows
-    ``vertex_offset[i]:vertex_offset[i + 1]``; body_a, body_b : (m,) int64; shift : (m, 3) m, B's
-    periodic image; normal : (m, 3) unit, from A to B. For a face pressed on a face this is the
-    penetration of the volumetric law's overlap slab, whose volume over it is the overlap's area.
-    """
-    m = len(body_a)
-    if m == 0:
-        return np.zeros(0)
-    out = []
-    for body, sign, offset in ((body_a, 1.0, np.zeros((m, 3))), (body_b, -1.0, shift)):
-        starts, counts = vertex_offset[body], vertex_offset[body + 1] - vertex_offset[body]
-        idx, seg = segment_indices(starts, counts)
-        h = sign * dot(vertices[idx] + offset[seg], normal[seg])
-        out.append(np.maximum.reduceat(h, np.cumsum(counts) - counts))
-    return out[0] + out[1]
-
-
 def overlap_thickness(plane_normal, plane_offset, plane_start, plane_count, rot, pos, body_a, body_b,
                       shift, point, normal):
     """Thickness of the overlap of each contact along its normal through its contact point, m (m,).
