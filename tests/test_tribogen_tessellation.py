@@ -8,7 +8,6 @@ import pytest
 import trimesh
 from scipy.spatial import ConvexHull, cKDTree
 
-from tribogen.cleaning import NEEDLE_LIMIT, SHARP_EDGE_LIMIT
 from tribogen.config import resolve_config
 from tribogen.sample import generate
 from tribogen.surfaces import Surface
@@ -278,21 +277,61 @@ def feature_edges(pts):
     return mesh.vertices[mesh.face_adjacency_edges[sharp]] * D
 
 
-def test_cleaning_thresholds_hold_and_counts_are_recorded():
-    cleaning = {"min_volume": 0.05, "max_aspect": 6.0, "min_edge": 0.05, "min_angle": 1.0}
-    cfg = resolve_config(variant(cleaning=cleaning))
-    data = generate(cfg)
+CLEANING = {"min_volume": 0.05, "max_aspect": 6.0, "min_edge": 0.05, "min_angle": 1.0}
+NO_CLEANING = {"min_volume": 0.0, "max_aspect": 1e9, **NO_COLLAPSE}
+
+
+def default_config():
+    from tribogen.formats import load_toml
+
+    return load_toml(Path(__file__).parents[1] / "configs/samples/default.toml")
+
+
+def with_cleaning(cfg, cleaning):
+    cfg = copy.deepcopy(cfg)
+    cfg["cleaning"] = dict(cleaning)
+    return cfg
+
+
+# the default sample as it is, and stronger cleaning (more collapses, more slivers to remove) on a
+# bi-periodic sample and one between walls (no upper body)
+CLEANING_CASES = {
+    "default": default_config(),
+    "periodic": variant(cleaning=CLEANING),
+    "walls": variant(domain={"periodic_x": False, "periodic_y": False}, upper=None, cleaning=CLEANING),
+}
+
+
+@pytest.fixture(scope="module")
+def cleaned():
+    """name -> (cleaned sample, the same uncleaned, its cleaning table)."""
+    out = {}
+    for name, cfg in CLEANING_CASES.items():
+        table = resolve_config(copy.deepcopy(cfg))["cleaning"]
+        out[name] = (generate(resolve_config(copy.deepcopy(cfg))),
+                     generate(resolve_config(with_cleaning(cfg, NO_CLEANING))), table)
+    return out
+
+
+@pytest.mark.parametrize("name", list(CLEANING_CASES))
+def test_cleaning_thresholds_hold_on_the_output(cleaned, name):
+    """Measured independently on every output body (trimesh hulls, coplanar facets merged): no
+    cell under min_volume of the mean, none over max_aspect, no edge under min_edge, no face
+    corner under min_angle; the counts add up to the cells removed."""
+    data, raw, cleaning = cleaned[name]
     attrs = data["attrs"]
     for key in ("removed_min_volume", "removed_max_aspect", "collapsed_min_edge", "collapsed_min_angle",
-                "removed_degenerate", "sharp_angles_left"):
+                "removed_degenerate", "shaved_vertices", "shaved_volume_ppm", "sharp_angles_left"):
         assert attrs[f"cleaning_{key}"] >= 0
-    assert attrs["cleaning_collapsed_min_edge"] > 0
-    raw = generate(resolve_config(variant(cleaning={"min_volume": 0.0, "max_aspect": 1e9, "min_edge": 0.0,
-                                                    "min_angle": 0.0})))
+    assert attrs["cleaning_collapsed_min_edge"] > 0 and attrs["cleaning_shaved_vertices"] > 0
     removed = attrs["cleaning_removed_min_volume"] + attrs["cleaning_removed_max_aspect"] + attrs["cleaning_removed_degenerate"]
     assert len(raw["volume"]) - len(data["volume"]) == removed
-    # thresholds on the output, measured independently
-    assert data["volume"].min() >= cleaning["min_volume"] * raw["volume"].mean() * (1 - 1e-9)
+    # min_volume is relative to the mean cell of each block (lower, upper) before cleaning
+    for block in (lower, lambda d: d["group"] == 2):
+        if np.any(block(data)):
+            mean = raw["volume"][block(raw)].mean()
+            assert data["volume"][block(data)].min() >= cleaning["min_volume"] * mean * (1 - 1e-9)
+    corners = 0
     for pts in bodies(data):
         rel = pts - pts.mean(axis=0)
         _, _, axes = np.linalg.svd(rel, full_matrices=False)
@@ -301,15 +340,40 @@ def test_cleaning_thresholds_hold_and_counts_are_recorded():
         edges = feature_edges(pts)
         length = np.linalg.norm(edges[:, 0] - edges[:, 1], axis=1)
         assert length.min() >= 0.5 * cleaning["min_edge"] * length.mean()
-    # corners under min_angle: only slivers, whose vertex is at least SHARP_EDGE_LIMIT mean edges
-    # from the two others and these NEEDLE_LIMIT from each other (closer, cleaning merges them)
-    sharp = []
-    for pts in bodies(data):
-        found, mean_edge = face_corners(pts)
-        sharp += [np.array(row[1:]) / mean_edge for row in found if row[0] < cleaning["min_angle"]]
-    assert len(sharp) == attrs["cleaning_sharp_angles_left"]
-    for to_o1, to_o2, between in sharp:
-        assert min(to_o1, to_o2) >= SHARP_EDGE_LIMIT and between >= NEEDLE_LIMIT
+        found, _ = face_corners(pts)
+        angle = np.array([row[0] for row in found])
+        assert angle.min() >= cleaning["min_angle"], angle.min()
+        corners += len(angle)
+    assert corners > 50 * len(data["volume"])          # the corners were all seen
+    assert attrs["cleaning_sharp_angles_left"] == 0
+    # the uncleaned sample has corners under min_angle: the test can fail
+    assert min(min(row[0] for row in face_corners(pts)[0]) for pts in bodies(raw)) < cleaning["min_angle"]
+
+
+@pytest.mark.parametrize("name", ["periodic", "walls"])
+def test_shaving_only_shrinks_cells_by_the_volume_recorded(cleaned, monkeypatch, name):
+    """Shaving drops vertices from cells: each cleaned cell is the hull of a subset of the vertices
+    of the same cell cleaned without shaving (so it lies inside it: no new overlap), and the volume
+    lost is the attr ``cleaning_shaved_volume_ppm`` (millionths of each block's volume, summed)."""
+    import tribogen.cleaning as cleaning_module
+
+    data = cleaned[name][0]
+    monkeypatch.setattr(cleaning_module, "SHAVE", False)
+    unshaved = generate(resolve_config(copy.deepcopy(CLEANING_CASES[name])))
+    assert unshaved["attrs"]["cleaning_shaved_vertices"] == 0
+    assert unshaved["attrs"]["cleaning_sharp_angles_left"] > 0
+    assert len(unshaved["volume"]) == len(data["volume"])
+    fewer = 0
+    for a, b in zip(bodies(data), bodies(unshaved)):
+        assert cKDTree(b).query(a)[0].max() == 0.0        # every vertex is one of the unshaved cell's
+        fewer += len(a) < len(b)
+    assert fewer > 0
+    ppm = 0.0
+    for block in (lower, lambda d: d["group"] == 2):
+        if np.any(block(data)):
+            before = unshaved["volume"][block(unshaved)].sum()
+            ppm += 1e6 * (before - data["volume"][block(data)].sum()) / before
+    assert 0 < ppm == pytest.approx(data["attrs"]["cleaning_shaved_volume_ppm"], abs=1.0)
 
 
 def face_corners(pts):

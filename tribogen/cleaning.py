@@ -13,9 +13,13 @@
   vertices. Collapses repeat until no edge or angle is under its threshold (at most
   ``MAX_PASSES`` passes); a cell that a collapse flattens is removed.
 - a merge bends the faces around it, and the hulls of two neighbours then overlap in a thin lens
-  about as deep as the move: corners whose merge would move a vertex further (slivers: two long
-  edges at a small angle, their ends apart) are left as they are, and counted. This bound, not
-  min_angle, is what holds on every corner of the output (tests/test_tribogen_tessellation.py).
+  about as deep as the move; a bent face's hull is a near-flat fold and a sliver triangle (two
+  long edges at a small angle, their ends apart), whose merge would bend more. These corners
+  are shaved instead (:func:`shave`): a vertex of the corner is dropped from the cell that has
+  it, the one whose removal loses the least volume. The hull of a subset of a cell's vertices
+  lies inside the cell, so shaving never makes an overlap (it removes the lens of the fold it
+  undoes), only a gap, whose volume is counted; a vertex a drop leaves in one cell only is
+  dropped from that cell too, so every vertex stays shared by two cells at least.
 
 :func:`clean_cells` returns the cleaned cells and the counts, which go to the sample's attrs.
 """
@@ -42,6 +46,12 @@ SHARP_EDGE_LIMIT = 0.05
 NEEDLE_LIMIT = 0.02
 # vertices whose positions agree to this fraction of the grain size are one vertex
 IDENTITY_TOLERANCE = 1e-7
+# shaving (:func:`shave`): passes, and the largest fraction of a cell's volume one removal may take
+# (measured: at most 0.8% on the Fig. 10 sample, 2.3e-4 on average); SHAVE = False gives the
+# output of the collapses alone (for comparison, in the tests)
+SHAVE_PASSES = 12
+MAX_SHAVE_LOSS = 0.02
+SHAVE = True
 
 
 def cell_of_vertex_entries(cells):
@@ -212,7 +222,7 @@ def violations(cells, spec, subset=None):
     A corner (v; o1, o2) under min_angle is removed by merging the closest two of its three
     points: v with o1 or o2 (a short edge), or o1 with o2 (a needle: two long edges that almost
     meet). A merge is done only when those two points are closer than ``SHARP_EDGE_LIMIT``
-    (``NEEDLE_LIMIT`` for o1, o2) mean edges; any other corner (a sliver) is left and counted.
+    (``NEEDLE_LIMIT`` for o1, o2) mean edges; any other corner (a sliver) is left to :func:`shave`.
     """
     c, a, b = cell_edges(cells, subset)
     length = np.linalg.norm(cells.vertices[a] - cells.vertices[b], axis=1)
@@ -318,17 +328,111 @@ def _distinct_pairs(pairs):
     return int(row_ids(np.sort(pairs, axis=1)).max() + 1)
 
 
+def members_without(cells, cell_of, drop):
+    """The vertex ids of the cells ``cell_of`` (k,), each without the vertex ``drop`` (k,) (-1: none),
+    as ``(member, member_start)`` (CSR over the k entries), for :func:`tribogen.cutting.hull_cells`."""
+    k = len(cell_of)
+    counts = np.diff(cells.cell_start)[cell_of]
+    start = np.concatenate([[0], np.cumsum(counts)])
+    pos = np.repeat(cells.cell_start[cell_of] - start[:-1], counts) + np.arange(start[-1])
+    ids = cells.cell_vertex[pos]
+    keep = ids != np.repeat(drop, counts)
+    member_start = np.concatenate([[0], np.cumsum(np.bincount(np.repeat(np.arange(k), counts)[keep], minlength=k))])
+    return ids[keep], member_start.astype(np.int64)
+
+
+def shave_candidates(cells, spec, subset):
+    """Vertices whose removal from a cell (of those with ``subset`` true) may clear a defect:
+    (k, 2) rows (cell, vertex), the three points of each corner under min_angle and the two ends
+    of each edge under min_edge."""
+    v, o1, o2, angle, face = corner_angles(cells, subset)
+    sharp = angle < spec["min_angle"]
+    c, a, b = cell_edges(cells, subset)
+    length = np.linalg.norm(cells.vertices[a] - cells.vertices[b], axis=1)
+    n = cells.n_cell
+    mean = np.bincount(c, weights=length, minlength=n) / np.maximum(np.bincount(c, minlength=n), 1)
+    short = length < spec["min_edge"] * mean[c]
+    rows = np.concatenate([
+        np.column_stack([np.repeat(cells.face_cell[face[sharp]], 3), np.column_stack([v[sharp], o1[sharp], o2[sharp]]).ravel()]),
+        np.column_stack([np.repeat(c[short], 2), np.column_stack([a[short], b[short]]).ravel()])]).astype(np.int64)
+    return unique_rows(rows) if len(rows) else rows
+
+
+def shave(cells, spec, canon, scale, counts):
+    """Corners under min_angle (and edges under min_edge) that collapses left, removed by dropping
+    a vertex from the cell that has the defect: the hull of a subset of a cell's vertices lies in
+    the cell, so this never makes an overlap, only a small gap. Of the defect's points, the one
+    whose removal loses the least volume goes (over all the cell's defects: one vertex a cell a
+    pass), when that is at most ``MAX_SHAVE_LOSS`` of the cell; a vertex that this leaves in one
+    cell only is dropped from that cell too (every vertex stays shared). Repeats on the cells
+    rebuilt, at most ``SHAVE_PASSES`` times. Updates ``counts``; returns the cells."""
+    if cells.n_cell == 0:
+        return cells
+    n_id = int(canon.max()) + 1
+    shared = np.bincount(canon[cells.cell_vertex], minlength=n_id)
+    total = float(cells.volume.sum())
+    subset = None
+    forced = np.zeros((0, 2), dtype=np.int64)
+    for _ in range(SHAVE_PASSES):
+        cand = shave_candidates(cells, spec, subset)
+        if len(cand) == 0 and len(forced) == 0:
+            break
+        drops = np.zeros((0, 2), dtype=np.int64)
+        if len(cand):
+            member, member_start = members_without(cells, cand[:, 0], cand[:, 1])
+            hulls = hull_cells(cells.vertices, member, member_start, np.arange(len(cand)), scale)
+            volume = np.zeros(len(cand))
+            volume[hulls.cell] = hulls.volume
+            loss = cells.volume[cand[:, 0]] - volume
+            order = np.lexsort((loss, cand[:, 0]))
+            first = np.ones(len(order), dtype=bool)
+            first[1:] = cand[order[1:], 0] != cand[order[:-1], 0]
+            best = order[first]
+            best = best[loss[best] <= MAX_SHAVE_LOSS * cells.volume[cand[best, 0]]]
+            drops = cand[best]
+        if len(forced):
+            drops = np.concatenate([forced, drops[~np.isin(drops[:, 0], forced[:, 0])]])
+        if len(drops) == 0:
+            break
+        counts["shaved_vertices"] += len(drops)
+        drop = np.full(cells.n_cell, -1, dtype=np.int64)
+        drop[drops[:, 0]] = drops[:, 1]
+        affected = drop >= 0
+        member, member_start = members_without(cells, np.arange(cells.n_cell), drop)
+        hulls = hull_cells(cells.vertices, member, member_start, np.flatnonzero(affected), scale)
+        keep = ~affected
+        keep[hulls.cell] = True
+        subset = affected[keep]
+        cells = replace_cells(cells, affected, hulls)
+        counts["removed_degenerate"] += int(affected.sum() - len(hulls.cell))
+        # a vertex left in one cell only (of those that shared it) goes from that cell too
+        now = np.bincount(canon[cells.cell_vertex], minlength=n_id)
+        lone = (now == 1) & (shared >= 2)
+        hit = np.flatnonzero(lone[canon[cells.cell_vertex]])
+        owner = cell_of_vertex_entries(cells)
+        forced = np.column_stack([owner[hit], cells.cell_vertex[hit]]).astype(np.int64)
+        if len(forced):
+            forced = forced[np.unique(forced[:, 0], return_index=True)[1]]
+    counts["shaved_volume_ppm"] += 1e6 * (total - float(cells.volume.sum())) / total
+    return cells
+
+
 def clean_cells(cells, spec, periods, scale):
     """Apply the cleaning of ``spec`` (resolved ``[cleaning]`` table) to ``cells``.
 
     periods : (lx or None, ly or None), the periodic directions, for identifying vertex images;
     scale : the grain size d (sets the identity tolerance).
-    Returns ``(cells, counts)`` with counts ``removed_min_volume``, ``removed_max_aspect``,
-    ``collapsed_min_edge``, ``collapsed_min_angle``, ``removed_degenerate``, ``sharp_angles_left``
-    (the corners still under min_angle: slivers no small merge removes, see :func:`violations`).
+    Returns ``(cells, counts)``, counts (int): ``removed_min_volume``, ``removed_max_aspect``,
+    ``collapsed_min_edge``, ``collapsed_min_angle`` (distinct vertex pairs merged),
+    ``removed_degenerate`` (cells a collapse or a shave flattened), ``shaved_vertices`` (vertices
+    dropped from a cell by :func:`shave`), ``shaved_volume_ppm`` (the volume this took, in
+    millionths of the cells' volume), ``sharp_angles_left`` (corners still under min_angle: none
+    unless a removal would take more than ``MAX_SHAVE_LOSS`` of a cell, or ``SHAVE_PASSES`` do
+    not suffice).
     """
     counts = dict(removed_min_volume=0, removed_max_aspect=0, collapsed_min_edge=0,
-                  collapsed_min_angle=0, removed_degenerate=0, sharp_angles_left=0)
+                  collapsed_min_angle=0, removed_degenerate=0, shaved_vertices=0, shaved_volume_ppm=0.0,
+                  sharp_angles_left=0)
     if cells.n_cell == 0:
         return cells, counts
     mean_volume = float(cells.volume.mean())
@@ -357,5 +461,11 @@ def clean_cells(cells, spec, periods, scale):
         counts["removed_degenerate"] += flattened
     # collapses may leave slivers
     cells = remove_small_and_long(cells)
+    if SHAVE:
+        if canon is None:
+            canon = cell_canonical_vertices(cells, periods, IDENTITY_TOLERANCE * scale)
+        cells = shave(cells, spec, canon, scale, counts)
+        cells = remove_small_and_long(cells)
+    counts["shaved_volume_ppm"] = int(round(counts["shaved_volume_ppm"]))
     counts["sharp_angles_left"] = int(np.sum(corner_angles(cells)[3] < spec["min_angle"]))
     return cells, counts
