@@ -31,19 +31,20 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from .cutting import Cells, hull_cells
+from .hull import small_hulls
 from .tessellation import grid_key, sorted_unique, unique_rows
 
 MAX_PASSES = 8
 # a sharp corner is collapsed only along an edge shorter than this fraction of the cell's mean edge:
 # a longer collapse bends the faces shared with the neighbours, and their hulls then overlap (0.5
 # gave overlaps of 9% of a grain on the default sample, enough to make YADE's CGAL corrupt its heap;
-# 0.05 keeps them under 0.5%, measured by a separating-axis depth over all pairs)
-SHARP_EDGE_LIMIT = 0.05
+# 0.05, 0.43%; 0.02, 0.22% as without angle collapses, which leaves the rest to shave: 0.34% on
+# a 100 x 100 um part of the Fig. 10 sample against 0.72% at 0.05; by a separating-axis depth)
+SHARP_EDGE_LIMIT = 0.02
 # the two far points of a needle corner (two long edges that almost meet) are merged only when closer
 # than this fraction of the mean edge: that merge bends the faces around them more than an edge
-# collapse of the same length (0.05 gave overlaps of 2.3% of a grain on the default sample; 0.02 none
-# beyond the 0.4% of the edge collapses)
-NEEDLE_LIMIT = 0.02
+# collapse of the same length (0.05 gave overlaps of 2.3% of a grain on the default sample)
+NEEDLE_LIMIT = 0.01
 # vertices whose positions agree to this fraction of the grain size are one vertex
 IDENTITY_TOLERANCE = 1e-7
 # shaving (:func:`shave`): passes, and the largest fraction of a cell's volume one removal may take
@@ -328,93 +329,166 @@ def _distinct_pairs(pairs):
     return int(row_ids(np.sort(pairs, axis=1)).max() + 1)
 
 
-def members_without(cells, cell_of, drop):
-    """The vertex ids of the cells ``cell_of`` (k,), each without the vertex ``drop`` (k,) (-1: none),
-    as ``(member, member_start)`` (CSR over the k entries), for :func:`tribogen.cutting.hull_cells`."""
-    k = len(cell_of)
-    counts = np.diff(cells.cell_start)[cell_of]
-    start = np.concatenate([[0], np.cumsum(counts)])
-    pos = np.repeat(cells.cell_start[cell_of] - start[:-1], counts) + np.arange(start[-1])
-    ids = cells.cell_vertex[pos]
-    keep = ids != np.repeat(drop, counts)
-    member_start = np.concatenate([[0], np.cumsum(np.bincount(np.repeat(np.arange(k), counts)[keep], minlength=k))])
-    return ids[keep], member_start.astype(np.int64)
+@numba.njit(cache=True, nogil=True)
+def _triangle_volumes(vertices, tri_cell, tris, n):
+    """(n,) volumes of hulls given as outward (counter-clockwise) triangles by cell, ``tri_cell``
+    ascending: tetrahedra from the first vertex of each hull's first triangle."""
+    out = np.zeros(n)
+    ref = -1
+    last = -1
+    for t in range(len(tris)):
+        c = tri_cell[t]
+        if c != last:
+            ref = tris[t, 0]
+            last = c
+        a, b, d = tris[t, 0], tris[t, 1], tris[t, 2]
+        ux, uy, uz = vertices[a, 0] - vertices[ref, 0], vertices[a, 1] - vertices[ref, 1], vertices[a, 2] - vertices[ref, 2]
+        vx, vy, vz = vertices[b, 0] - vertices[ref, 0], vertices[b, 1] - vertices[ref, 1], vertices[b, 2] - vertices[ref, 2]
+        wx, wy, wz = vertices[d, 0] - vertices[ref, 0], vertices[d, 1] - vertices[ref, 1], vertices[d, 2] - vertices[ref, 2]
+        out[c] += (ux * (vy * wz - vz * wy) + uy * (vz * wx - vx * wz) + uz * (vx * wy - vy * wx)) / 6.0
+    return out
 
 
-def shave_candidates(cells, spec, subset):
-    """Vertices whose removal from a cell (of those with ``subset`` true) may clear a defect:
-    (k, 2) rows (cell, vertex), the three points of each corner under min_angle and the two ends
-    of each edge under min_edge."""
-    v, o1, o2, angle, face = corner_angles(cells, subset)
+def hull_volumes(vertices, member, member_start, scale):
+    """(k,) volumes of the hulls of the k point sets ``member[member_start[i]:member_start[i+1]]``
+    (0 for a flat set), by :func:`tribogen.hull.small_hulls` (Qhull's, through
+    :func:`tribogen.cutting.hull_cells`, for the sets it leaves)."""
+    k = len(member_start) - 1
+    failed, tri_cell, tris, _ = small_hulls(vertices, member, member_start, np.arange(k), scale)
+    volume = _triangle_volumes(vertices, tri_cell, tris, k)
+    if np.any(failed):
+        again = np.flatnonzero(failed)
+        hulls = hull_cells(vertices, member, member_start, again, scale)
+        volume[again] = 0.0
+        volume[hulls.cell] = hulls.volume
+    return volume
+
+
+class _Faces:
+    """Faces of some cells (``edge``, ``edge_face``, ``face_cell``) over the vertices ``vertices``,
+    as :func:`corner_angles` and :func:`cell_edges` read them."""
+
+    def __init__(self, vertices, edge, edge_face, face_cell, n_cell):
+        self.vertices, self.edge, self.edge_face, self.face_cell, self.n_cell = vertices, edge, edge_face, face_cell, n_cell
+
+
+def defects(faces, spec, edges=True):
+    """Vertices whose removal from a cell may clear a defect of ``faces`` (:class:`_Faces` or
+    :class:`Cells`): (k, 2) rows (cell, vertex), the three points of each corner under min_angle
+    and (with ``edges``) the two ends of each edge under min_edge; and (n_cell,) the number of
+    corners under min_angle of each cell."""
+    v, o1, o2, angle, face = corner_angles(faces)
     sharp = angle < spec["min_angle"]
-    c, a, b = cell_edges(cells, subset)
-    length = np.linalg.norm(cells.vertices[a] - cells.vertices[b], axis=1)
-    n = cells.n_cell
-    mean = np.bincount(c, weights=length, minlength=n) / np.maximum(np.bincount(c, minlength=n), 1)
-    short = length < spec["min_edge"] * mean[c]
-    rows = np.concatenate([
-        np.column_stack([np.repeat(cells.face_cell[face[sharp]], 3), np.column_stack([v[sharp], o1[sharp], o2[sharp]]).ravel()]),
-        np.column_stack([np.repeat(c[short], 2), np.column_stack([a[short], b[short]]).ravel()])]).astype(np.int64)
-    return unique_rows(rows) if len(rows) else rows
+    cell = faces.face_cell[face[sharp]]
+    rows = [np.column_stack([np.repeat(cell, 3), np.column_stack([v[sharp], o1[sharp], o2[sharp]]).ravel()])]
+    if edges:
+        c, a, b = cell_edges(faces)
+        length = np.linalg.norm(faces.vertices[a] - faces.vertices[b], axis=1)
+        n = faces.n_cell
+        mean = np.bincount(c, weights=length, minlength=n) / np.maximum(np.bincount(c, minlength=n), 1)
+        short = length < spec["min_edge"] * mean[c]
+        rows.append(np.column_stack([np.repeat(c[short], 2), np.column_stack([a[short], b[short]]).ravel()]))
+    rows = np.concatenate(rows).astype(np.int64)
+    return (unique_rows(rows) if len(rows) else rows), np.bincount(cell, minlength=faces.n_cell)
 
 
 def shave(cells, spec, canon, scale, counts):
-    """Corners under min_angle (and edges under min_edge) that collapses left, removed by dropping
-    a vertex from the cell that has the defect: the hull of a subset of a cell's vertices lies in
-    the cell, so this never makes an overlap, only a small gap. Of the defect's points, the one
-    whose removal loses the least volume goes (over all the cell's defects: one vertex a cell a
-    pass), when that is at most ``MAX_SHAVE_LOSS`` of the cell; a vertex that this leaves in one
-    cell only is dropped from that cell too (every vertex stays shared). Repeats on the cells
-    rebuilt, at most ``SHAVE_PASSES`` times. Updates ``counts``; returns the cells."""
-    if cells.n_cell == 0:
-        return cells
+    """Corners under min_angle that collapses left, removed by dropping a vertex from the cell
+    whose face has the corner: the hull of a subset of a cell's vertices lies in the cell, so this
+    never makes an overlap, only a small gap. Of the corner's three points, the one whose removal
+    loses the least volume goes (over all the cell's corners: one vertex a cell a pass), when that
+    is at most ``MAX_SHAVE_LOSS`` of the cell; a vertex that this leaves in one cell only is dropped
+    from that cell too (every vertex stays shared by two cells). The cells rebuilt are searched
+    again, for corners and for edges under min_edge that their new hulls may have, at most
+    ``SHAVE_PASSES`` times. Updates ``counts``; returns the cells and (n_cell,) the number of
+    corners still under min_angle in each."""
+    n = cells.n_cell
+    if n == 0:
+        return cells, np.zeros(0, dtype=np.int64)
+    owner = cell_of_vertex_entries(cells)
+    entry_id = canon[cells.cell_vertex]
+    alive = np.ones(len(owner), dtype=bool)          # entries (cell, vertex) still in their cell
     n_id = int(canon.max()) + 1
-    shared = np.bincount(canon[cells.cell_vertex], minlength=n_id)
-    total = float(cells.volume.sum())
-    subset = None
-    forced = np.zeros((0, 2), dtype=np.int64)
+    shared = np.bincount(entry_id, minlength=n_id)
+    now = shared.copy()
+    volume = cells.volume.copy()
+    modified = np.zeros(n, dtype=bool)
+    flat = np.zeros(n, dtype=bool)
+
+    def members(cell_of, drop):
+        """The live vertices of the cells ``cell_of`` (k,), without ``drop`` (k,): (entries, start)."""
+        length = np.diff(cells.cell_start)[cell_of]
+        first = np.concatenate([[0], np.cumsum(length)])
+        pos = np.repeat(cells.cell_start[cell_of] - first[:-1], length) + np.arange(first[-1])
+        local = np.repeat(np.arange(len(cell_of)), length)
+        keep = alive[pos] & (cells.cell_vertex[pos] != drop[local])
+        start = np.concatenate([[0], np.cumsum(np.bincount(local[keep], minlength=len(cell_of)))])
+        return pos[keep], start.astype(np.int64)
+
+    cand, sharp_left = defects(cells, spec, edges=False)    # collapses left no short edge
+    forced = np.zeros(0, dtype=np.int64)                    # entries to drop
+    lone = np.zeros(0, dtype=np.int64)                      # ids left in one cell
     for _ in range(SHAVE_PASSES):
-        cand = shave_candidates(cells, spec, subset)
         if len(cand) == 0 and len(forced) == 0:
             break
-        drops = np.zeros((0, 2), dtype=np.int64)
+        drop_entries = forced
         if len(cand):
-            member, member_start = members_without(cells, cand[:, 0], cand[:, 1])
-            hulls = hull_cells(cells.vertices, member, member_start, np.arange(len(cand)), scale)
-            volume = np.zeros(len(cand))
-            volume[hulls.cell] = hulls.volume
-            loss = cells.volume[cand[:, 0]] - volume
+            pos, start = members(cand[:, 0], cand[:, 1])
+            loss = volume[cand[:, 0]] - hull_volumes(cells.vertices, cells.cell_vertex[pos], start, scale)
             order = np.lexsort((loss, cand[:, 0]))
             first = np.ones(len(order), dtype=bool)
             first[1:] = cand[order[1:], 0] != cand[order[:-1], 0]
             best = order[first]
-            best = best[loss[best] <= MAX_SHAVE_LOSS * cells.volume[cand[best, 0]]]
-            drops = cand[best]
-        if len(forced):
-            drops = np.concatenate([forced, drops[~np.isin(drops[:, 0], forced[:, 0])]])
-        if len(drops) == 0:
+            best = best[loss[best] <= MAX_SHAVE_LOSS * volume[cand[best, 0]]]
+            # a forced drop takes the place of the one chosen in its cell
+            best = best[~np.isin(cand[best, 0], owner[forced])]
+            if len(best):
+                c = cand[best, 0]
+                pos, start = members(c, np.full(len(c), -1))
+                hit = pos[cells.cell_vertex[pos] == np.repeat(cand[best, 1], np.diff(start))]
+                drop_entries = np.concatenate([drop_entries, hit])
+        if len(drop_entries) == 0:
             break
-        counts["shaved_vertices"] += len(drops)
-        drop = np.full(cells.n_cell, -1, dtype=np.int64)
-        drop[drops[:, 0]] = drops[:, 1]
-        affected = drop >= 0
-        member, member_start = members_without(cells, np.arange(cells.n_cell), drop)
-        hulls = hull_cells(cells.vertices, member, member_start, np.flatnonzero(affected), scale)
-        keep = ~affected
-        keep[hulls.cell] = True
-        subset = affected[keep]
-        cells = replace_cells(cells, affected, hulls)
-        counts["removed_degenerate"] += int(affected.sum() - len(hulls.cell))
+        counts["shaved_vertices"] += len(drop_entries)
+        alive[drop_entries] = False
+        rebuilt = sorted_unique(owner[drop_entries])
+        modified[rebuilt] = True
+        pos, start = members(rebuilt, np.full(len(rebuilt), -1))
+        hulls = hull_cells(cells.vertices, cells.cell_vertex[pos], start, np.arange(len(rebuilt)), scale)
+        # what the hulls left out (flattened cells, points no longer extreme) is dropped too
+        in_hull = np.zeros(len(pos), dtype=bool)
+        slot = np.searchsorted(rebuilt, owner[pos])
+        key = slot.astype(np.int64) * len(cells.vertices) + cells.cell_vertex[pos]
+        in_hull[np.isin(key, hulls.vertex_cell * len(cells.vertices) + hulls.vertex)] = True
+        gone = np.concatenate([drop_entries, pos[~in_hull]])
+        alive[pos[~in_hull]] = False
+        flat[rebuilt] = True
+        flat[rebuilt[hulls.cell]] = False
+        volume[rebuilt[hulls.cell]] = hulls.volume
+        now -= np.bincount(entry_id[gone], minlength=n_id)
         # a vertex left in one cell only (of those that shared it) goes from that cell too
-        now = np.bincount(canon[cells.cell_vertex], minlength=n_id)
-        lone = (now == 1) & (shared >= 2)
-        hit = np.flatnonzero(lone[canon[cells.cell_vertex]])
-        owner = cell_of_vertex_entries(cells)
-        forced = np.column_stack([owner[hit], cells.cell_vertex[hit]]).astype(np.int64)
-        if len(forced):
-            forced = forced[np.unique(forced[:, 0], return_index=True)[1]]
-    counts["shaved_volume_ppm"] += 1e6 * (total - float(cells.volume.sum())) / total
-    return cells
+        lone = sorted_unique(np.concatenate([lone, entry_id[gone]]))
+        lone = lone[(now[lone] == 1) & (shared[lone] >= 2)]
+        forced = np.flatnonzero(alive & np.isin(entry_id, lone)) if len(lone) else np.zeros(0, dtype=np.int64)
+        forced = forced[np.unique(owner[forced], return_index=True)[1]] if len(forced) else forced
+        faces = _Faces(cells.vertices, hulls.edge, hulls.edge_face, hulls.face_cell, len(rebuilt))
+        cand, sharp = defects(faces, spec)
+        cand[:, 0] = rebuilt[cand[:, 0]]
+        sharp_left[rebuilt] = 0
+        sharp_left[rebuilt] = sharp
+    counts["shaved_volume_ppm"] += 1e6 * float(cells.volume.sum() - volume[~flat].sum()) / float(cells.volume.sum())
+    counts["removed_degenerate"] += int(flat.sum())
+    if not modified.any():
+        return cells, sharp_left
+    rebuilt = np.flatnonzero(modified)
+    pos, start = members(rebuilt, np.full(len(rebuilt), -1))
+    hulls = hull_cells(cells.vertices, cells.cell_vertex[pos], start, np.arange(len(rebuilt)), scale)
+    hulls.cell = rebuilt[hulls.cell]
+    hulls.face_cell = rebuilt[hulls.face_cell]
+    hulls.vertex_cell = rebuilt[hulls.vertex_cell]
+    keep = ~modified
+    keep[hulls.cell] = True
+    return replace_cells(cells, modified, hulls), sharp_left[keep]
 
 
 def clean_cells(cells, spec, periods, scale):
@@ -438,14 +512,17 @@ def clean_cells(cells, spec, periods, scale):
     mean_volume = float(cells.volume.mean())
 
     def remove_small_and_long(cells):
+        """The cells kept, and (n_cell,) bool which."""
         small = cells.volume < spec["min_volume"] * mean_volume
         counts["removed_min_volume"] += int(small.sum())
         cells = select_cells(cells, ~small)
         long = aspect_ratios(cells) > spec["max_aspect"]
         counts["removed_max_aspect"] += int(long.sum())
-        return select_cells(cells, ~long)
+        kept = ~small
+        kept[kept] = ~long
+        return select_cells(cells, ~long), kept
 
-    cells = remove_small_and_long(cells)
+    cells, _ = remove_small_and_long(cells)
     subset = None                       # after the first pass, only the cells a collapse touched
     canon = None
     for _ in range(MAX_PASSES):
@@ -460,12 +537,14 @@ def clean_cells(cells, spec, periods, scale):
                                                    periods, scale)
         counts["removed_degenerate"] += flattened
     # collapses may leave slivers
-    cells = remove_small_and_long(cells)
+    cells, _ = remove_small_and_long(cells)
     if SHAVE:
         if canon is None:
             canon = cell_canonical_vertices(cells, periods, IDENTITY_TOLERANCE * scale)
-        cells = shave(cells, spec, canon, scale, counts)
-        cells = remove_small_and_long(cells)
+        cells, sharp_left = shave(cells, spec, canon, scale, counts)
+        cells, kept = remove_small_and_long(cells)
+        counts["sharp_angles_left"] = int(sharp_left[kept].sum())
+    else:
+        counts["sharp_angles_left"] = int(np.sum(corner_angles(cells)[3] < spec["min_angle"]))
     counts["shaved_volume_ppm"] = int(round(counts["shaved_volume_ppm"]))
-    counts["sharp_angles_left"] = int(np.sum(corner_angles(cells)[3] < spec["min_angle"]))
     return cells, counts
