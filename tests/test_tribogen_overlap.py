@@ -1,7 +1,8 @@
 """Bodies of a cleaned sample do not overlap: an independent separating-axis depth over all pairs.
 
-Collapses in cleaning bend the faces that neighbours share, so their hulls may overlap slightly;
-deep overlaps make penalty engines explode (YADE's CGAL corrupts its heap on them).
+Collapses in cleaning bend the faces that neighbours share, so their hulls may overlap slightly
+(shaving only shrinks cells: it adds none); deep overlaps make penalty engines explode (YADE's
+CGAL corrupts its heap on them).
 """
 from pathlib import Path
 
@@ -12,7 +13,7 @@ from tribogen import formats as F
 from tribogen.cli import main as tribogen_main
 
 
-def test_default_sample_overlaps_stay_under_one_percent_of_a_grain(tmp_path):
+def test_default_sample_overlaps_stay_under_half_a_percent_of_a_grain(tmp_path):
     out = tmp_path / "default.h5"
     assert tribogen_main(["generate", str(Path(__file__).parents[1] / "configs/samples/default.toml"), "-o", str(out)]) == 0
     sample = F.read_sample(out)
@@ -21,4 +22,5 @@ def test_default_sample_overlaps_stay_under_one_percent_of_a_grain(tmp_path):
                          lambda i, j: False)
     size = np.cbrt(sample.volume)
     worst = max((depth / min(size[i], size[j]) for depth, i, j, _ in found), default=0.0)
-    assert worst < 0.01, worst
+    # measured 0.22% (0.43% when sharp corners were merged up to 5% of the mean edge)
+    assert worst < 0.005, worst

@@ -142,7 +142,9 @@ def test_walls_keep_every_vertex_in_the_box(samples):
 def test_cells_are_whole_and_conforming_across_periodic_faces(samples, name):
     """Centroids lie in the periodic box, cells crossing it are whole (they extend beyond it), and
     every vertex of every cell is, up to a period, a vertex of another cell too: faces match,
-    across the periodic faces included (cleaning by removal would leave holes: none here)."""
+    across the periodic faces included (cleaning by removal would leave holes: none here). With
+    shaving (collapses_only), a shaved cell lacks a vertex of its neighbours' faces: a small gap,
+    never an overlap; a vertex a shave leaves in one cell only is dropped there too, so this holds."""
     data = samples[name]
     lx, ly = data["lx"], data["ly"]
     c = data["centroid"]
