@@ -449,7 +449,6 @@ def shave(cells, spec, canon, scale, counts):
                 drop_entries = np.concatenate([drop_entries, hit])
         if len(drop_entries) == 0:
             break
-        counts["shaved_vertices"] += len(drop_entries)
         alive[drop_entries] = False
         rebuilt = sorted_unique(owner[drop_entries])
         modified[rebuilt] = True
@@ -462,6 +461,7 @@ def shave(cells, spec, canon, scale, counts):
         in_hull[np.isin(key, hulls.vertex_cell * len(cells.vertices) + hulls.vertex)] = True
         gone = np.concatenate([drop_entries, pos[~in_hull]])
         alive[pos[~in_hull]] = False
+        counts["shaved_vertices"] += len(gone)
         flat[rebuilt] = True
         flat[rebuilt[hulls.cell]] = False
         volume[rebuilt[hulls.cell]] = hulls.volume
@@ -474,7 +474,6 @@ def shave(cells, spec, canon, scale, counts):
         faces = _Faces(cells.vertices, hulls.edge, hulls.edge_face, hulls.face_cell, len(rebuilt))
         cand, sharp = defects(faces, spec)
         cand[:, 0] = rebuilt[cand[:, 0]]
-        sharp_left[rebuilt] = 0
         sharp_left[rebuilt] = sharp
     counts["shaved_volume_ppm"] += 1e6 * float(cells.volume.sum() - volume[~flat].sum()) / float(cells.volume.sum())
     counts["removed_degenerate"] += int(flat.sum())
@@ -499,10 +498,11 @@ def clean_cells(cells, spec, periods, scale):
     Returns ``(cells, counts)``, counts (int): ``removed_min_volume``, ``removed_max_aspect``,
     ``collapsed_min_edge``, ``collapsed_min_angle`` (distinct vertex pairs merged),
     ``removed_degenerate`` (cells a collapse or a shave flattened), ``shaved_vertices`` (vertices
-    dropped from a cell by :func:`shave`), ``shaved_volume_ppm`` (the volume this took, in
-    millionths of the cells' volume), ``sharp_angles_left`` (corners still under min_angle: none
-    unless a removal would take more than ``MAX_SHAVE_LOSS`` of a cell, or ``SHAVE_PASSES`` do
-    not suffice).
+    dropped from a cell by :func:`shave`, those its new hull no longer needs included),
+    ``shaved_volume_ppm`` (the volume this took, in millionths of the volume of ``cells``: the
+    sample's attr sums its blocks, so bounds each block's), ``sharp_angles_left`` (corners still
+    under min_angle: none unless a removal would take more than ``MAX_SHAVE_LOSS`` of a cell, or
+    ``SHAVE_PASSES`` do not suffice).
     """
     counts = dict(removed_min_volume=0, removed_max_aspect=0, collapsed_min_edge=0,
                   collapsed_min_angle=0, removed_degenerate=0, shaved_vertices=0, shaved_volume_ppm=0.0,
