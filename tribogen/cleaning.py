@@ -18,8 +18,8 @@
   are shaved instead (:func:`shave`): a vertex of the corner is dropped from the cell that has
   it, the one whose removal loses the least volume. The hull of a subset of a cell's vertices
   lies inside the cell, so shaving never makes an overlap (it removes the lens of the fold it
-  undoes), only a gap, whose volume is counted; a vertex a drop leaves in one cell only is
-  dropped from that cell too, so every vertex stays shared by two cells at least.
+  undoes), only a gap, whose volume is counted; a vertex that only one other cell has is
+  dropped from that cell too, so vertices stay shared by two cells.
 
 :func:`clean_cells` returns the cleaned cells and the counts, which go to the sample's attrs.
 """
@@ -397,11 +397,17 @@ def shave(cells, spec, canon, scale, counts):
     whose face has the corner: the hull of a subset of a cell's vertices lies in the cell, so this
     never makes an overlap, only a small gap. Of the corner's three points, the one whose removal
     loses the least volume goes (over all the cell's corners: one vertex a cell a pass), when that
-    is at most ``MAX_SHAVE_LOSS`` of the cell; a vertex that this leaves in one cell only is dropped
-    from that cell too (every vertex stays shared by two cells). The cells rebuilt are searched
-    again, for corners and for edges under min_edge that their new hulls may have, at most
-    ``SHAVE_PASSES`` times. Updates ``counts``; returns the cells and (n_cell,) the number of
-    corners still under min_angle in each."""
+    is at most ``MAX_SHAVE_LOSS`` of the cell. A vertex that only one other cell has goes from
+    that cell too (its loss counted, and capped alike), and a pass drops a vertex from one cell
+    only (the others wait), so that every vertex stays shared by two cells (a vertex that a new
+    hull leaves out is dropped from its last cell when that is cheap; shaving leaves none alone on
+    the sample configs, Fig. 10 included). The cells rebuilt are searched again, for corners and
+    for edges under min_edge that their new hulls may have, at most ``SHAVE_PASSES`` times.
+
+    canon : (n_vertex,) canonical vertex ids (:func:`cell_canonical_vertices`); counts : the
+    cleaning counts, updated. Returns the cells and (n_cell,) the number of corners still under
+    min_angle in each.
+    """
     n = cells.n_cell
     if n == 0:
         return cells, np.zeros(0, dtype=np.int64)
@@ -425,28 +431,60 @@ def shave(cells, spec, canon, scale, counts):
         start = np.concatenate([[0], np.cumsum(np.bincount(local[keep], minlength=len(cell_of)))])
         return pos[keep], start.astype(np.int64)
 
+    def losses(cell_of, vertex):
+        """Volume each cell ``cell_of`` (k,) loses without its vertex ``vertex`` (k,)."""
+        pos, start = members(cell_of, vertex)
+        return volume[cell_of] - hull_volumes(cells.vertices, cells.cell_vertex[pos], start, scale)
+
+    def entries_of(cell_of, vertex):
+        pos, start = members(cell_of, np.full(len(cell_of), -1))
+        return pos[cells.cell_vertex[pos] == np.repeat(vertex, np.diff(start))]
+
+    def allowed(cell_of, loss):
+        return loss <= MAX_SHAVE_LOSS * volume[cell_of]
+
     cand, sharp_left = defects(cells, spec, edges=False)    # collapses left no short edge
-    forced = np.zeros(0, dtype=np.int64)                    # entries to drop
-    lone = np.zeros(0, dtype=np.int64)                      # ids left in one cell
+    lone = np.zeros(0, dtype=np.int64)                      # entries whose vertex no other cell has
     for _ in range(SHAVE_PASSES):
-        if len(cand) == 0 and len(forced) == 0:
+        if len(cand) == 0 and len(lone) == 0:
             break
-        drop_entries = forced
+        # a vertex left in one cell only goes from that cell too, when that costs little
+        forced = lone[allowed(owner[lone], losses(owner[lone], cells.cell_vertex[lone]))] if len(lone) else lone
+        forced = forced[np.unique(owner[forced], return_index=True)[1]] if len(forced) else forced
+        drop_entries = [forced]
+        waiting = np.zeros((0, 2), dtype=np.int64)
         if len(cand):
-            pos, start = members(cand[:, 0], cand[:, 1])
-            loss = volume[cand[:, 0]] - hull_volumes(cells.vertices, cells.cell_vertex[pos], start, scale)
-            order = np.lexsort((loss, cand[:, 0]))
+            loss = losses(cand[:, 0], cand[:, 1])
+            ok = allowed(cand[:, 0], loss)
+            # a vertex that only one other cell has goes from both (its loss counts): every vertex
+            # stays shared by two cells
+            ident = canon[cand[:, 1]]
+            pair = np.flatnonzero(now[ident] == 2)
+            partner = np.full(len(cand), -1, dtype=np.int64)
+            if len(pair):
+                both = np.flatnonzero(alive & np.isin(entry_id, ident[pair]))
+                both = both[np.argsort(entry_id[both], kind="stable")]
+                at = np.searchsorted(entry_id[both], ident[pair])
+                other = np.where(owner[both[at]] == cand[pair, 0], both[np.minimum(at + 1, len(both) - 1)], both[at])
+                partner[pair] = other
+                extra = losses(owner[other], cells.cell_vertex[other])
+                loss[pair] += extra
+                ok[pair] &= allowed(owner[other], extra)
+            order = np.lexsort((loss, ~ok, cand[:, 0]))
             first = np.ones(len(order), dtype=bool)
             first[1:] = cand[order[1:], 0] != cand[order[:-1], 0]
             best = order[first]
-            best = best[loss[best] <= MAX_SHAVE_LOSS * volume[cand[best, 0]]]
-            # a forced drop takes the place of the one chosen in its cell
-            best = best[~np.isin(cand[best, 0], owner[forced])]
+            best = best[ok[best] & ~np.isin(cand[best, 0], owner[forced])]
+            # one drop of a vertex a pass (two of its three cells dropping it would leave it in
+            # one): the other cells wait for the next pass
+            order = np.lexsort((loss[best], ident[best]))
+            first = np.ones(len(order), dtype=bool)
+            first[1:] = ident[best[order[1:]]] != ident[best[order[:-1]]]
+            waiting = cand[np.isin(cand[:, 0], cand[best[order[~first]], 0])]
+            best = best[order[first]]
             if len(best):
-                c = cand[best, 0]
-                pos, start = members(c, np.full(len(c), -1))
-                hit = pos[cells.cell_vertex[pos] == np.repeat(cand[best, 1], np.diff(start))]
-                drop_entries = np.concatenate([drop_entries, hit])
+                drop_entries += [entries_of(cand[best, 0], cand[best, 1]), partner[best][partner[best] >= 0]]
+        drop_entries = sorted_unique(np.concatenate(drop_entries))
         if len(drop_entries) == 0:
             break
         alive[drop_entries] = False
@@ -466,15 +504,14 @@ def shave(cells, spec, canon, scale, counts):
         flat[rebuilt[hulls.cell]] = False
         volume[rebuilt[hulls.cell]] = hulls.volume
         now -= np.bincount(entry_id[gone], minlength=n_id)
-        # a vertex left in one cell only (of those that shared it) goes from that cell too
-        lone = sorted_unique(np.concatenate([lone, entry_id[gone]]))
-        lone = lone[(now[lone] == 1) & (shared[lone] >= 2)]
-        forced = np.flatnonzero(alive & np.isin(entry_id, lone)) if len(lone) else np.zeros(0, dtype=np.int64)
-        forced = forced[np.unique(owner[forced], return_index=True)[1]] if len(forced) else forced
+        ids = sorted_unique(entry_id[gone])
+        ids = ids[(now[ids] == 1) & (shared[ids] >= 2)]
+        lone = np.flatnonzero(alive & np.isin(entry_id, ids)) if len(ids) else np.zeros(0, dtype=np.int64)
         faces = _Faces(cells.vertices, hulls.edge, hulls.edge_face, hulls.face_cell, len(rebuilt))
         cand, sharp = defects(faces, spec)
         cand[:, 0] = rebuilt[cand[:, 0]]
         sharp_left[rebuilt] = sharp
+        cand = np.concatenate([cand, waiting[~np.isin(waiting[:, 0], rebuilt)]])
     counts["shaved_volume_ppm"] += 1e6 * float(cells.volume.sum() - volume[~flat].sum()) / float(cells.volume.sum())
     counts["removed_degenerate"] += int(flat.sum())
     if not modified.any():
