@@ -370,6 +370,8 @@ def test_shaving_only_shrinks_cells_by_the_volume_recorded(cleaned, monkeypatch,
         assert cKDTree(b).query(a)[0].max() == 0.0        # every vertex is one of the unshaved cell's
         fewer += len(a) < len(b)
     assert fewer > 0
+    lost = 1 - data["volume"] / unshaved["volume"]
+    assert lost.min() >= -1e-12 and lost.max() <= cleaning_module.MAX_SHAVE_LOSS * (1 + 1e-9)
     ppm = 0.0
     for block in (lower, lambda d: d["group"] == 2):
         if np.any(block(data)):

@@ -47,11 +47,11 @@ SHARP_EDGE_LIMIT = 0.02
 NEEDLE_LIMIT = 0.01
 # vertices whose positions agree to this fraction of the grain size are one vertex
 IDENTITY_TOLERANCE = 1e-7
-# shaving (:func:`shave`): passes, and the largest fraction of a cell's volume one removal may take
-# (measured: at most 0.8% on the Fig. 10 sample, 2.3e-4 on average); SHAVE = False gives the
-# output of the collapses alone (for comparison, in the tests)
+# shaving (:func:`shave`): passes, and the largest fraction of its volume a cell may lose in all
+# (Fig. 10 needs 2.7% for its last two corners; the shaved cells lose 0.04% on average);
+# SHAVE = False gives the output of the collapses alone (for comparison, in the tests)
 SHAVE_PASSES = 12
-MAX_SHAVE_LOSS = 0.02
+MAX_SHAVE_LOSS = 0.03
 SHAVE = True
 
 
@@ -396,12 +396,13 @@ def shave(cells, spec, canon, scale, counts):
     """Corners under min_angle that collapses left, removed by dropping a vertex from the cell
     whose face has the corner: the hull of a subset of a cell's vertices lies in the cell, so this
     never makes an overlap, only a small gap. Of the corner's three points, the one whose removal
-    loses the least volume goes (over all the cell's corners: one vertex a cell a pass), when that
-    is at most ``MAX_SHAVE_LOSS`` of the cell. A vertex that only one other cell has goes from
-    that cell too (its loss counted, and capped alike), and a pass drops a vertex from one cell
-    only (the others wait), so that every vertex stays shared by two cells (a vertex that a new
-    hull leaves out is dropped from its last cell when that is cheap; shaving leaves none alone on
-    the sample configs, Fig. 10 included). The cells rebuilt are searched again, for corners and
+    loses the least volume goes (over all the cell's corners: one vertex a cell a pass), unless
+    the cell would then have lost more than ``MAX_SHAVE_LOSS`` of its volume in all. A vertex that
+    only one other cell has goes from that cell too (its loss counted, and capped alike); a cell
+    takes part in one drop a pass and a vertex goes from one cell a pass (the others wait), so
+    each loss is the one measured and every vertex stays shared by two cells (a vertex that a
+    new hull leaves out is dropped from its last cell when the cap allows; shaving leaves none
+    alone on the sample configs, Fig. 10 included). The cells rebuilt are searched again, for corners and
     for edges under min_edge that their new hulls may have, at most ``SHAVE_PASSES`` times.
 
     canon : (n_vertex,) canonical vertex ids (:func:`cell_canonical_vertices`); counts : the
@@ -441,7 +442,8 @@ def shave(cells, spec, canon, scale, counts):
         return pos[cells.cell_vertex[pos] == np.repeat(vertex, np.diff(start))]
 
     def allowed(cell_of, loss):
-        return loss <= MAX_SHAVE_LOSS * volume[cell_of]
+        """Whether the cells may lose ``loss`` more: MAX_SHAVE_LOSS of a cell in all."""
+        return cells.volume[cell_of] - volume[cell_of] + loss <= MAX_SHAVE_LOSS * cells.volume[cell_of]
 
     cand, sharp_left = defects(cells, spec, edges=False)    # collapses left no short edge
     lone = np.zeros(0, dtype=np.int64)                      # entries whose vertex no other cell has
@@ -474,16 +476,25 @@ def shave(cells, spec, canon, scale, counts):
             first = np.ones(len(order), dtype=bool)
             first[1:] = cand[order[1:], 0] != cand[order[:-1], 0]
             best = order[first]
-            best = best[ok[best] & ~np.isin(cand[best, 0], owner[forced])]
-            # one drop of a vertex a pass (two of its three cells dropping it would leave it in
-            # one): the other cells wait for the next pass
-            order = np.lexsort((loss[best], ident[best]))
-            first = np.ones(len(order), dtype=bool)
-            first[1:] = ident[best[order[1:]]] != ident[best[order[:-1]]]
-            waiting = cand[np.isin(cand[:, 0], cand[best[order[~first]], 0])]
-            best = best[order[first]]
-            if len(best):
-                drop_entries += [entries_of(cand[best, 0], cand[best, 1]), partner[best][partner[best] >= 0]]
+            best = best[ok[best]]
+            # a cell takes part in one drop a pass, a vertex goes in one (two of its three cells
+            # dropping it would leave it in one): so each loss is the one measured; the others
+            # wait for the next pass
+            busy = set(owner[forced].tolist())
+            gone_ids = set()
+            chosen = []
+            for r in best[np.argsort(loss[best], kind="stable")].tolist():
+                c, p = int(cand[r, 0]), int(owner[partner[r]]) if partner[r] >= 0 else -1
+                if c in busy or (p >= 0 and p in busy) or int(ident[r]) in gone_ids:
+                    continue
+                busy.update((c, p) if p >= 0 else (c,))
+                gone_ids.add(int(ident[r]))
+                chosen.append(r)
+            chosen = np.array(chosen, dtype=np.int64)
+            waiting_cells = np.setdiff1d(cand[best, 0], cand[chosen, 0])
+            waiting = cand[np.isin(cand[:, 0], waiting_cells)]
+            if len(chosen):
+                drop_entries += [entries_of(cand[chosen, 0], cand[chosen, 1]), partner[chosen][partner[chosen] >= 0]]
         drop_entries = sorted_unique(np.concatenate(drop_entries))
         if len(drop_entries) == 0:
             break
@@ -538,8 +549,8 @@ def clean_cells(cells, spec, periods, scale):
     dropped from a cell by :func:`shave`, those its new hull no longer needs included),
     ``shaved_volume_ppm`` (the volume this took, in millionths of the volume of ``cells``: the
     sample's attr sums its blocks, so bounds each block's), ``sharp_angles_left`` (corners still
-    under min_angle: none unless a removal would take more than ``MAX_SHAVE_LOSS`` of a cell, or
-    ``SHAVE_PASSES`` do not suffice).
+    under min_angle: none unless removing them would take a cell beyond ``MAX_SHAVE_LOSS`` of
+    its volume, or ``SHAVE_PASSES`` do not suffice).
     """
     counts = dict(removed_min_volume=0, removed_max_aspect=0, collapsed_min_edge=0,
                   collapsed_min_angle=0, removed_degenerate=0, shaved_vertices=0, shaved_volume_ppm=0.0,
