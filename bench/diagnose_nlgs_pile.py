@@ -3,7 +3,13 @@
     .venv/bin/python bench/diagnose_nlgs_pile.py [--pile 8x8x8] [--chunk 2000] [--chunks 6]
                                                  [--acceleration 2] [--linear-sweeps 3000]
 
-Two measurements on one synthetic pile of bench/bench_nlgs.py (``cube_pile``, global form):
+First the mechanism on one cube on the floor (``cube_pile`` 1x1x1: four corner points, mu
+0.5) whose free slip is ``excess`` times what friction can stop in the step: it keeps sliding
+at (excess - 1) times its free slip, every point saturated, and plain sweeps to 1e-10 grow like
+1 / (excess - 1) (2.0: 20, 1.1: 83, 1.01: 583, 1.001: 4,248 sweeps; Anderson 14, 24, 54, 169):
+the slip direction and the yaw of a body sliding at a vanishing speed are settled by the sweeps
+only slowly. A pile at rest is full of such bodies (below). Then two measurements on one
+synthetic pile of bench/bench_nlgs.py (``cube_pile``, global form):
 
 1. The nonlinear solve (``solve_nlgs``, ordering 4, from zero, continued in chunks of
    ``--chunk`` sweeps from the previous impulses): after each chunk the CONTRACT's error, the
@@ -50,6 +56,27 @@ def statuses(r, mu):
     norm_t = np.linalg.norm(r[:, 1:], axis=1)
     status = np.where(norm_t < mu * r[:, 0] * (1.0 - BOUNDARY_SLACK), 1, 2)
     return np.where(r[:, 0] <= 0.0, 0, status)
+
+
+def sliding_cube(excesses=(2.0, 1.1, 1.01, 1.001), tolerance=1e-10, cap=100000):
+    """Sweeps to ``tolerance`` of one cube on the floor sliding at a vanishing speed."""
+    problem, _ = cube_pile((1, 1, 1))
+    body = body_form(problem)
+    mu = body.mu[0]
+    free_z = body.v_free[0, 2]
+    for excess in excesses:
+        slip = excess * mu * abs(free_z)
+        line = []
+        for acceleration in (0, 2):
+            v = np.zeros((1, 6))
+            v[0, :3] = (0.8 * slip, 0.6 * slip, free_z)
+            r = np.zeros((body.mu.size, 3))
+            sweeps, error = solve_nlgs(body.body_a, body.body_b, body.Ha, body.Hb,
+                                       body.inv_mass, v, body.w, body.mu,
+                                       np.zeros(body.mu.size), r, tolerance, cap, 1.0,
+                                       NORM_NATURAL, 0, 1, 0, True, acceleration, True, None)
+            line.append(f"acceleration {acceleration}: {sweeps} sweeps ({error:.1e})")
+        print(f"one cube, free slip {excess:g} x what friction stops: " + ", ".join(line))
 
 
 def nonlinear_chunks(local, body, chunk, chunks, acceleration):
@@ -122,7 +149,10 @@ def main(argv=None):
     parser.add_argument("--acceleration", type=int, default=2)
     parser.add_argument("--linear-sweeps", type=int, default=3000,
                         help="scalar GS sweeps on the bilateral problem (0: skip part 2)")
+    parser.add_argument("--no-cube", action="store_true", help="skip the one-cube measurement")
     args = parser.parse_args(argv)
+    if not args.no_cube:
+        sliding_cube()
     problem, _ = cube_pile(tuple(int(k) for k in args.pile.split("x")))
     body = body_form(problem)
     local = condense(problem, body)
