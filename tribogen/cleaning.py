@@ -154,9 +154,10 @@ def cell_edges(cells, subset=None):
 
 
 @numba.njit(cache=True, nogil=True)
-def _face_corners(edge, edge_face, order, points):
+def _face_corners(edge, edge_face, order, points, max_cosine):
     """Corners of the faces whose boundary edges are ``edge[order]`` (sorted by face): for each
-    vertex met by exactly two edges of its face, (v, o1, o2, face, angle in degrees)."""
+    vertex met by exactly two edges of its face, (v, o1, o2, face, angle in degrees), of the
+    corners whose angle's cosine is at least ``max_cosine`` (-2: all)."""
     n = len(order)
     out = np.empty((n, 4), dtype=np.int64)
     angle = np.empty(n)
@@ -195,6 +196,8 @@ def _face_corners(edge, edge_face, order, points):
                     n2 += u2 * u2
                 cosine = dot / np.sqrt(n1 * n2) if n1 * n2 > 0 else 1.0
                 cosine = min(1.0, max(-1.0, cosine))
+                if cosine < max_cosine:
+                    continue
                 out[k, 0] = v
                 out[k, 1] = o1
                 out[k, 2] = o2
@@ -205,14 +208,20 @@ def _face_corners(edge, edge_face, order, points):
     return out[:k], angle[:k]
 
 
-def corner_angles(cells, subset=None):
-    """Angle of every face corner (of the cells with ``subset`` true): (v (k,), o1 (k,), o2 (k,),
-    angle (k,) degrees, face (k,)), the corner at vertex v between its face edges to o1 and o2."""
+def corner_angles(cells, subset=None, below=None):
+    """Angle of every face corner (of the cells with ``subset`` true; with ``below``, only those
+    under it, degrees): (v (k,), o1 (k,), o2 (k,), angle (k,) degrees, face (k,)), the corner at
+    vertex v between its face edges to o1 and o2."""
     f = cells.edge_face
     sel = np.arange(len(f)) if subset is None else np.flatnonzero(subset[cells.face_cell[f]])
     if len(sel) > 1 and np.any(f[sel][1:] < f[sel][:-1]):
         sel = sel[np.argsort(f[sel], kind="stable")]
-    rec, angle = _face_corners(cells.edge, f, sel, cells.vertices)
+    # a margin on the cosine: the angle itself decides
+    max_cosine = -2.0 if below is None else np.cos(np.radians(below)) - 1e-9
+    rec, angle = _face_corners(cells.edge, f, sel, cells.vertices, max_cosine)
+    if below is not None:
+        keep = angle < below
+        rec, angle = rec[keep], angle[keep]
     return rec[:, 0], rec[:, 1], rec[:, 2], angle, rec[:, 3]
 
 
@@ -231,7 +240,7 @@ def violations(cells, spec, subset=None):
     mean = np.bincount(c, weights=length, minlength=n) / np.maximum(np.bincount(c, minlength=n), 1)
     short = length < spec["min_edge"] * mean[c]
     edge_pairs = np.column_stack([a[short], b[short]])
-    v, o1, o2, angle, face = corner_angles(cells, subset)
+    v, o1, o2, angle, face = corner_angles(cells, subset, below=spec["min_angle"])
     sharp = angle < spec["min_angle"]
     v, o1, o2, face = v[sharp], o1[sharp], o2[sharp], face[sharp]
     p = cells.vertices
@@ -377,7 +386,7 @@ def defects(faces, spec, edges=True):
     :class:`Cells`): (k, 2) rows (cell, vertex), the three points of each corner under min_angle
     and (with ``edges``) the two ends of each edge under min_edge; and (n_cell,) the number of
     corners under min_angle of each cell."""
-    v, o1, o2, angle, face = corner_angles(faces)
+    v, o1, o2, angle, face = corner_angles(faces, below=spec["min_angle"])
     sharp = angle < spec["min_angle"]
     cell = faces.face_cell[face[sharp]]
     rows = [np.column_stack([np.repeat(cell, 3), np.column_stack([v[sharp], o1[sharp], o2[sharp]]).ravel()])]
@@ -593,6 +602,6 @@ def clean_cells(cells, spec, periods, scale):
         cells, kept = remove_small_and_long(cells)
         counts["sharp_angles_left"] = int(sharp_left[kept].sum())
     else:
-        counts["sharp_angles_left"] = int(np.sum(corner_angles(cells)[3] < spec["min_angle"]))
+        counts["sharp_angles_left"] = len(corner_angles(cells, below=spec["min_angle"])[3])
     counts["shaved_volume_ppm"] = int(round(counts["shaved_volume_ppm"]))
     return cells, counts
