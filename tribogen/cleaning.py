@@ -360,16 +360,19 @@ def _triangle_volumes(vertices, tri_cell, tris, n):
 
 def hull_volumes(vertices, member, member_start, scale):
     """(k,) volumes of the hulls of the k point sets ``member[member_start[i]:member_start[i+1]]``
-    (0 for a flat set), by :func:`tribogen.hull.small_hulls` (Qhull's, through
-    :func:`tribogen.cutting.hull_cells`, for the sets it leaves)."""
+    (0 for a flat set), by :func:`tribogen.hull.small_hulls` (scipy's Qhull for the sets it
+    leaves)."""
+    from scipy.spatial import ConvexHull, QhullError
+
     k = len(member_start) - 1
     failed, tri_cell, tris, _ = small_hulls(vertices, member, member_start, np.arange(k), scale)
     volume = _triangle_volumes(vertices, tri_cell, tris, k)
-    if np.any(failed):
-        again = np.flatnonzero(failed)
-        hulls = hull_cells(vertices, member, member_start, again, scale)
-        volume[again] = 0.0
-        volume[hulls.cell] = hulls.volume
+    for i in np.flatnonzero(failed):
+        points = vertices[member[member_start[i]:member_start[i + 1]]]
+        try:
+            volume[i] = ConvexHull(points).volume if len(points) >= 4 else 0.0
+        except QhullError:
+            volume[i] = 0.0
     return volume
 
 
