@@ -15,7 +15,10 @@ nx x ny x nz cubes (default about 1.3k, 5.6k and 40k contact points, global form
 M v = H r + f). For each, times to reach the CONTRACT's error 1e-4 and 1e-6 from zero: ours
 matrix-free (``solve_nlgs``, body-form problems), ours assembled (``solve_nlgs_assembled`` on
 W = H^T M^-1 H) and Siconos 4.4's ``fc3d_nsgs`` (default options, sparse-block W, run by
-Debian's /usr/bin/python3.11 in a subprocess without the venv). Prints a table with sweeps,
+Debian's /usr/bin/python3.11 in a subprocess without the venv). Where Siconos stops at its
+sweep cap above the tolerance, a row ``mf@siconos`` times ours matrix-free to the error Siconos
+reached there (its tolerance column is that error), against Siconos's time to reach it: the
+speed at equal accuracy when neither meets the tolerance. Prints a table with sweeps,
 seconds, ratios Siconos / ours and contact updates per second (local solves actually done /
 seconds: contacts skipped while open are not counted; Siconos: contacts x sweeps), then the raw
 rate of plain sweeps (every contact visited, no convergence test) of the point-contact rows,
@@ -291,7 +294,7 @@ def run_siconos(local, max_sweeps, workdir):
 def format_row(name, n_c, kind, tolerance, seconds, sweeps, updates, error, baseline):
     ratio = f"{baseline / seconds:7.1f}" if baseline and seconds > 0 else "      -"
     rate = updates / seconds / 1e6 if seconds > 0 else float("nan")
-    return (f"{name[:34]:34s} {n_c:6d} {kind:12s} {tolerance:7.0e} {sweeps:7d} {seconds:9.4f} "
+    return (f"{name[:34]:34s} {n_c:6d} {kind:12s} {tolerance:7.1e} {sweeps:7d} {seconds:9.4f} "
             f"{error:9.2e} {rate:7.2f} {ratio}")
 
 
@@ -370,6 +373,14 @@ def bench_problem(name, problem, max_sweeps, skip_siconos, options, lines, rate_
                                                              max_sweeps, **options)
             lines.append(format_row(name, n_c, "assembled", tolerance, seconds, sweeps, updates,
                                     contract_error(local, r), baseline))
+        if siconos and body is not None and siconos[index]["our_error"] > tolerance:
+            # Siconos stopped at its cap: the time we take to the error it reached there (the
+            # same measure, ours of its answer), against its time to reach it
+            matched = siconos[index]["our_error"]
+            seconds, sweeps, updates, r = run_ours_matrix_free(body, matched, max_sweeps,
+                                                               cohesion, **options)
+            lines.append(format_row(name, n_c, "mf@siconos", matched, seconds, sweeps,
+                                    updates, contract_error(local, r), baseline))
         print(*lines[first:], sep="\n", flush=True)
 
 
