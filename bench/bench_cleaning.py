@@ -1,6 +1,6 @@
 """What the cleaning leaves on a sample, with and without shaving, and what shaving costs.
 
-    .venv/bin/python bench/bench_cleaning.py [--cases default fig10] [--region 100e-6] [--repeat 2]
+    .venv/bin/python bench/bench_cleaning.py [--cases default fig10] [--region 100e-6] [--repeat 2] [--times]
 
 For each case (a sample config), in this process: ``tribogen.sample.generate`` with shaving off
 and on (``tribogen.cleaning.SHAVE``), interleaved ``--repeat`` times: wall time of the generation
@@ -13,7 +13,8 @@ of them when the domain is not larger than ``--region``; ``--region 0``: all):
 - the worst overlap between two bodies, the exact separating-axis depth of every pair
   (comparisons.overlap.penetrations) over the smaller body's size (cube root of its volume);
 
-and the cleaning attrs, the lower body's volume over lx * ly * (its mean thickness). The
+and the cleaning attrs, the lower body's volume over lx * ly * (its mean thickness) (``--times``:
+the times alone). The
 machine is shared: the load average is printed with the times, which are compared against the
 run without shaving in the same process.
 """
@@ -76,7 +77,7 @@ def worst_overlap(sub):
     return (float(rel.max()) if len(rel) else 0.0), int(np.sum(rel > 1e-3))
 
 
-def run_case(name, region, repeat):
+def run_case(name, region, repeat, checks=True):
     import tribogen.cleaning as cleaning
     from tribogen.config import load_config
     from tribogen.sample import generate
@@ -99,7 +100,7 @@ def run_case(name, region, repeat):
           f"({best[True][0] / best[False][0]:.2f}x); cleaning {best[False][1]:.2f} s, {best[True][1]:.2f} s "
           f"(summed over blocks; best of {repeat})")
     thickness = cfg["degradable"]["depth"] + cfg["substrate"]["depth"]
-    for shave in (False, True):
+    for shave in (False, True) if checks else ():
         data = samples[shave]
         attrs = {k[len("cleaning_"):]: v for k, v in data["attrs"].items() if k.startswith("cleaning_")}
         lower = data["group"] != 2
@@ -121,9 +122,10 @@ def main(argv=None):
     parser.add_argument("--region", type=float, default=100e-6,
                         help="check the bodies with centroids in [0, region]^2 (m); 0: all")
     parser.add_argument("--repeat", type=int, default=2)
+    parser.add_argument("--times", action="store_true", help="the times alone")
     args = parser.parse_args(argv)
     for name in args.cases:
-        run_case(name, args.region, args.repeat)
+        run_case(name, args.region, args.repeat, checks=not args.times)
 
 
 if __name__ == "__main__":
