@@ -319,7 +319,8 @@ def cleaned():
 def test_cleaning_thresholds_hold_on_the_output(cleaned, name):
     """Measured independently on every output body (trimesh hulls, coplanar facets merged): no
     cell under min_volume of the mean, none over max_aspect, no edge under min_edge, no face
-    corner under min_angle; the counts add up to the cells removed."""
+    corner under min_angle; the counts add up to the cells removed; the lower body's cells still
+    fill it (within 0.5%)."""
     data, raw, cleaning = cleaned[name]
     attrs = data["attrs"]
     for key in ("removed_min_volume", "removed_max_aspect", "collapsed_min_edge", "collapsed_min_angle",
@@ -348,6 +349,10 @@ def test_cleaning_thresholds_hold_on_the_output(cleaned, name):
         corners += len(angle)
     assert corners > 50 * len(data["volume"])          # the corners were all seen
     assert attrs["cleaning_sharp_angles_left"] == 0
+    # what cleaning removes leaves the lower body's cells filling it
+    cfg = resolve_config(copy.deepcopy(CLEANING_CASES[name]))
+    thickness = cfg["degradable"]["depth"] + cfg["substrate"]["depth"]
+    assert data["volume"][lower(data)].sum() == pytest.approx(data["lx"] * data["ly"] * thickness, rel=5e-3)
     # the uncleaned sample has corners under min_angle: the test can fail
     assert min(min(row[0] for row in face_corners(pts)[0]) for pts in bodies(raw)) < cleaning["min_angle"]
 
