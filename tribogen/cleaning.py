@@ -404,7 +404,7 @@ def defects(faces, spec, edges=True):
     return (unique_rows(rows) if len(rows) else rows), np.bincount(cell, minlength=faces.n_cell)
 
 
-def shave(cells, spec, canon, scale, counts):
+def shave(cells, spec, canon, scale, counts, short_edges=False):
     """Corners under min_angle that collapses left, removed by dropping a vertex from the cell
     whose face has the corner: the hull of a subset of a cell's vertices lies in the cell, so this
     never makes an overlap, only a small gap. Of the corner's three points, the one whose removal
@@ -418,7 +418,8 @@ def shave(cells, spec, canon, scale, counts):
     for edges under min_edge that their new hulls may have, at most ``SHAVE_PASSES`` times.
 
     canon : (n_vertex,) canonical vertex ids (:func:`cell_canonical_vertices`); counts : the
-    cleaning counts, updated. Returns the cells and (n_cell,) the number of corners still under
+    cleaning counts, updated; short_edges : whether the cells may have edges under min_edge (the
+    collapses did not converge), searched then in all cells at first. Returns the cells and (n_cell,) the number of corners still under
     min_angle in each.
     """
     n = cells.n_cell
@@ -457,7 +458,7 @@ def shave(cells, spec, canon, scale, counts):
         """Whether the cells may lose ``loss`` more: MAX_SHAVE_LOSS of a cell in all."""
         return cells.volume[cell_of] - volume[cell_of] + loss <= MAX_SHAVE_LOSS * cells.volume[cell_of]
 
-    cand, sharp_left = defects(cells, spec, edges=False)    # collapses left no short edge
+    cand, sharp_left = defects(cells, spec, edges=short_edges)
     lone = np.zeros(0, dtype=np.int64)                      # entries whose vertex no other cell has
     for _ in range(SHAVE_PASSES):
         if len(cand) == 0 and len(lone) == 0:
@@ -585,6 +586,7 @@ def clean_cells(cells, spec, periods, scale):
     cells, _ = remove_small_and_long(cells)
     subset = None                       # after the first pass, only the cells a collapse touched
     canon = None
+    converged = True
     for _ in range(MAX_PASSES):
         edge_pairs, angle_pairs = violations(cells, spec, subset)
         if len(edge_pairs) == 0 and len(angle_pairs) == 0:
@@ -596,12 +598,14 @@ def clean_cells(cells, spec, periods, scale):
         cells, flattened, subset, canon = collapse(cells, np.concatenate([edge_pairs, angle_pairs]), canon,
                                                    periods, scale)
         counts["removed_degenerate"] += flattened
+    else:
+        converged = False
     # collapses may leave slivers
     cells, _ = remove_small_and_long(cells)
     if SHAVE:
         if canon is None:
             canon = cell_canonical_vertices(cells, periods, IDENTITY_TOLERANCE * scale)
-        cells, sharp_left = shave(cells, spec, canon, scale, counts)
+        cells, sharp_left = shave(cells, spec, canon, scale, counts, short_edges=not converged)
         cells, kept = remove_small_and_long(cells)
         counts["sharp_angles_left"] = int(sharp_left[kept].sum())
     else:
