@@ -38,7 +38,7 @@ MAX_PASSES = 8
 # a sharp corner is collapsed only along an edge shorter than this fraction of the cell's mean edge:
 # a longer collapse bends the faces shared with the neighbours, and their hulls then overlap (0.5
 # gave overlaps of 9% of a grain on the default sample, enough to make YADE's CGAL corrupt its heap;
-# 0.05, 0.43%; 0.02, 0.22% as without angle collapses, which leaves the rest to shave: 0.34% on
+# 0.05, 0.43%; 0.02, 0.22% as without angle collapses, which leaves the rest to shave: 0.35% on
 # a 100 x 100 um part of the Fig. 10 sample against 0.72% at 0.05; by a separating-axis depth)
 SHARP_EDGE_LIMIT = 0.02
 # the two far points of a needle corner (two long edges that almost meet) are merged only when closer
@@ -48,7 +48,7 @@ NEEDLE_LIMIT = 0.01
 # vertices whose positions agree to this fraction of the grain size are one vertex
 IDENTITY_TOLERANCE = 1e-7
 # shaving (:func:`shave`): passes, and the largest fraction of its volume a cell may lose in all
-# (Fig. 10 needs 2.7% for its last two corners; the shaved cells lose 0.04% on average);
+# (Fig. 10 needs 2.7% for its last two corners; its 2,530 shaved cells lose 0.05% on average);
 # SHAVE = False gives the output of the collapses alone (for comparison, in the tests)
 SHAVE_PASSES = 12
 MAX_SHAVE_LOSS = 0.03
