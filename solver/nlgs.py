@@ -1070,6 +1070,52 @@ def assembled_natural_map_error(row_ptr, block_col, blocks, q, mu, r):
     return _relative_error(sum_f, sum_q, sum_u, sum_r)
 
 
+# Stall recovery of the assembled path (``_recover_stall``): a stall is RECOVERY_SWEEPS sweeps (and
+# half the sweeps done) without a new lowest natural-map error, far beyond where the FCLIB problems
+# that converge do (at most 1,388 sweeps to 1e-6): none of them ever triggers it.
+RECOVERY_SWEEPS = 2000
+RESET_RATIO = 1e-4
+
+
+@jit
+def assembled_contact_residuals(row_ptr, block_col, blocks, q, mu, r, out):
+    """out[c] = |F_c(r)|^2, the natural-map residual of every contact of u = W r + q."""
+    for c in range(q.shape[0]):
+        u0, u1, u2 = _assembled_row_velocity(row_ptr, block_col, blocks, q, r, c)
+        f0, f1, f2 = natural_map_residual(r[c, 0], r[c, 1], r[c, 2], u0, u1, u2, mu[c])
+        out[c] = f0 * f0 + f1 * f1 + f2 * f2
+
+
+@jit
+def _recover_stall(row_ptr, block_col, blocks, q, mu, r, r_best, residual):
+    """Leave a stall: back to the best iterate, then forget the reactions of the contacts that
+    carry its residual (|F_c|^2 >= RESET_RATIO max |F_c|^2) and of every contact coupled to them
+    in W. On FCLIB's RockPile_tob1 plain NSGS flips a few dozen contacts (two clusters, 99.9% of
+    |F|^2 on ten contacts) between stick, slide and open every sweep; once there, no relaxation
+    settles them (0.9 to 0.5 from such an iterate: no progress in 20,000 sweeps), whereas the
+    same under-relaxed sweeps from zero converge: the cluster's own state, not the damping, is
+    what keeps it cycling. Returns the number of contacts reset."""
+    r[:] = r_best
+    assembled_contact_residuals(row_ptr, block_col, blocks, q, mu, r, residual)
+    worst = 0.0
+    for c in range(q.shape[0]):
+        worst = max(worst, residual[c])
+    reset = np.zeros(q.shape[0], dtype=np.bool_)
+    for c in range(q.shape[0]):
+        if residual[c] >= RESET_RATIO * worst:
+            reset[c] = True
+            for k in range(row_ptr[c], row_ptr[c + 1]):
+                reset[block_col[k]] = True
+    count = 0
+    for c in range(q.shape[0]):
+        if reset[c]:
+            r[c, 0] = 0.0
+            r[c, 1] = 0.0
+            r[c, 2] = 0.0
+            count += 1
+    return count
+
+
 @jit
 def solve_nlgs_assembled(row_ptr, block_col, blocks, q, mu, r, tol, max_sweeps, relaxation,
                          norm_kind, ordering=0, check_every=0, seed=0, skip_open=True,
@@ -1079,7 +1125,13 @@ def solve_nlgs_assembled(row_ptr, block_col, blocks, q, mu, r, tol, max_sweeps, 
     row_ptr : (n_c + 1,) int64; block_col : (n_blocks,) int64; blocks : (n_blocks, 3, 3)
     float64, block k = W[3 c : 3 c + 3, 3 j : 3 j + 3] for c the row of k and j = block_col[k];
     q : (n_c, 3); mu : (n_c,); r : (n_c, 3) IN warm start, OUT solution. Other arguments and the
-    return value as ``solve_nlgs`` (open contacts skipped the same way).
+    return value as ``solve_nlgs`` (open contacts skipped the same way); stats may have a third
+    entry, receiving the number of stall recoveries.
+
+    With norm_kind 1, besides ``_adapt_relaxation``: a stall of RECOVERY_SWEEPS sweeps (and half
+    the sweeps done) without a new lowest error restarts the contacts carrying the residual from
+    the best iterate, under-relaxed (``_recover_stall``); a solve that ends above ``tol``
+    returns the best iterate it met and its error.
     """
     n_c = q.shape[0]
     if n_c == 0:
@@ -1098,6 +1150,11 @@ def solve_nlgs_assembled(row_ptr, block_col, blocks, q, mu, r, tol, max_sweeps, 
     next_check = _check_interval(check_every, 0)
     best = np.inf
     best_sweep = 0
+    lowest = np.inf
+    lowest_sweep = 0
+    recoveries = 0
+    r_best = r.copy()
+    residual = np.zeros(n_c)
     while sweeps < max_sweeps:
         _next_order(order, sweeps, ordering)
         sum_dr = 0.0
@@ -1132,10 +1189,30 @@ def solve_nlgs_assembled(row_ptr, block_col, blocks, q, mu, r, tol, max_sweeps, 
             checks += 1
             if error <= tol:
                 break
-            best, best_sweep, relaxation = _adapt_relaxation(error, sweeps, best, best_sweep,
-                                                             relaxation)
+            if error < lowest:
+                lowest = error
+                lowest_sweep = sweeps
+                r_best[:] = r
+            if sweeps - lowest_sweep > max(RECOVERY_SWEEPS, sweeps // 2):
+                # a long stall: restart the contacts that carry the residual, under-relaxed
+                recoveries += 1
+                _recover_stall(row_ptr, block_col, blocks, q, mu, r, r_best, residual)
+                idle[:] = 0
+                relaxation = max(MIN_RELAXATION, relaxation * STALL_FACTOR)
+                lowest_sweep = sweeps
+                best = np.inf
+                best_sweep = sweeps
+            else:
+                best, best_sweep, relaxation = _adapt_relaxation(error, sweeps, best,
+                                                                 best_sweep, relaxation)
             next_check = sweeps + _check_interval(check_every, sweeps)
+    if error > lowest:
+        # stopped above the tolerance: return the best iterate met
+        r[:] = r_best
+        error = lowest
     if stats is not None:
         stats[0] = updates
         stats[1] = checks
+        if stats.shape[0] > 2:
+            stats[2] = recoveries
     return sweeps, error

@@ -272,3 +272,40 @@ def test_anderson_acceleration_meets_the_tolerance_in_fewer_sweeps(name):
     assert fast.iterations <= 0.6 * plain.iterations
     norm_t = np.linalg.norm(fast.r[:, 1:], axis=1)
     assert np.all(norm_t <= mu * fast.r[:, 0] * (1 + 1e-12) + 1e-300)
+
+
+def test_rockpile_recovers_from_its_stall_to_1e_4_with_default_options(tmp_path, capsys):
+    """RockPile_tob1 (463 contacts): plain NSGS and the stall-triggered under-relaxation alone
+    stall at 5.6e-4 for 100,000 sweeps; the stall recovery (solver.nlgs._recover_stall)
+    reaches 1e-4 with the default options (7,102 sweeps when written). Error by numpy."""
+    name = "RockPile_tob1.dat"
+    reactions = tmp_path / "r.npy"
+    code, out, err = run_cli(capsys, DATA / name, "--tolerance", "1e-4", "--json",
+                             "--save-reactions", reactions)
+    assert code == 0, err
+    report = json.loads(out)
+    assert report["path"] == "assembled" and report["iterations"] < 100000
+    W, q, mu = reference_local(DATA / name)
+    r = np.load(reactions)
+    expected = contract_error_numpy(W, q, mu, r)
+    assert report["error"] == pytest.approx(expected, rel=1e-6)
+    assert expected <= 1e-4
+    norm_t = np.linalg.norm(r[:, 1:], axis=1)
+    assert np.all(norm_t <= mu * r[:, 0] * (1 + 1e-12) + 1e-300)
+
+
+@pytest.mark.parametrize("name", [n for n in CONVERGING if n.endswith(".dat")] +
+                         ["Capsules-i125-1213.hdf5", "LMGC_100_PR_PerioBox-i00361-60-03000.hdf5"])
+def test_stall_recovery_never_triggers_where_the_solve_converges(name):
+    """The recovery must leave the iterates of every converging problem alone: zero
+    recoveries on the way to 1e-6 (solve_nlgs_assembled stats[2])."""
+    from solver.fclib import block_rows, condense
+    from solver.nlgs import solve_nlgs_assembled
+    local = condense(read_problem(DATA / name))
+    row_ptr, block_col, blocks = block_rows(local.W)
+    q = np.ascontiguousarray(local.q)
+    stats = np.zeros(3, dtype=np.int64)
+    r = np.zeros_like(q)
+    sweeps, error = solve_nlgs_assembled(row_ptr, block_col, blocks, q, local.mu, r, 1e-6,
+                                         100000, 1.0, 1, 0, 0, 0, True, stats)
+    assert error <= 1e-6 and stats[2] == 0
