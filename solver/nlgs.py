@@ -1070,11 +1070,19 @@ def assembled_natural_map_error(row_ptr, block_col, blocks, q, mu, r):
     return _relative_error(sum_f, sum_q, sum_u, sum_r)
 
 
-# Stall recovery of the assembled path (``_recover_stall``): a stall is RECOVERY_SWEEPS sweeps (and
-# half the sweeps done) without a new lowest natural-map error, far beyond where the FCLIB problems
-# that converge do (at most 1,388 sweeps to 1e-6): none of them ever triggers it.
+# Stall recovery of the assembled path (``_recover_stall``): a stall is max(RECOVERY_SWEEPS, sweeps
+# done / RECOVERY_SPAN) sweeps in which the natural-map error never fell below RECOVERY_GAIN times
+# its lowest, far beyond where the FCLIB problems that converge do (at most 1,388 sweeps to 1e-6;
+# none of them ever triggers it, nor does BoxesStack1's slow 1e-6 run). The k-th recovery resets
+# the contacts with |F_c|^2 >= RESET_RATIO^k max |F_c|^2 (and their W neighbours), at
+# relaxation omega_0 STALL_FACTOR^k. On RockPile_tob1 (2026-12-17, tolerance 1e-4, sweeps):
+# window 2000, span 2, ratio 1e-2: gain 1.0 5,247, 0.9 4,939; ratio 1e-4 at gain 1.0: 6,685;
+# window 1000, span 4, gain 0.5: 2,864, but OneObject-i100000-499 then recovers twice and takes
+# 2,538 sweeps instead of 1,159 (and BoxesStack1's 1e-6 run ends at 1.1e-5 instead of 4.5e-6).
 RECOVERY_SWEEPS = 2000
-RESET_RATIO = 1e-4
+RECOVERY_SPAN = 2
+RECOVERY_GAIN = 0.9
+RESET_RATIO = 1e-2
 
 
 @jit
@@ -1087,14 +1095,17 @@ def assembled_contact_residuals(row_ptr, block_col, blocks, q, mu, r, out):
 
 
 @jit
-def _recover_stall(row_ptr, block_col, blocks, q, mu, r, r_best, residual):
-    """Leave a stall: back to the best iterate, then forget the reactions of the contacts that
-    carry its residual (|F_c|^2 >= RESET_RATIO max |F_c|^2) and of every contact coupled to them
-    in W. On FCLIB's RockPile_tob1 plain NSGS flips a few dozen contacts (two clusters, 99.9% of
-    |F|^2 on ten contacts) between stick, slide and open every sweep; once there, no relaxation
-    settles them (0.9 to 0.5 from such an iterate: no progress in 20,000 sweeps), whereas the
-    same under-relaxed sweeps from zero converge: the cluster's own state, not the damping, is
-    what keeps it cycling. Returns the number of contacts reset."""
+def _recover_stall(row_ptr, block_col, blocks, q, mu, r, r_best, residual, ratio):
+    """Leave a stall: back to the best iterate (``r_best``) of the stalled stretch, then forget
+    the reactions of the contacts that carry its residual (|F_c|^2 >= ratio max |F_c|^2) and of
+    every contact coupled to them in W. On FCLIB's RockPile_tob1 (463 contacts, mu 1, W of rank
+    743 in 1,389) plain NSGS keeps a few dozen contacts in two clusters flipping between stick,
+    slide and open (the six worst change status every 3 sweeps; ten contacts carry 99.9% of
+    |F|^2); once there, no relaxation settles them (0.9 to 0.6 from the iterate of sweep 500:
+    no progress in 20,000 sweeps), whereas the same under-relaxed sweeps from zero converge
+    (0.9: 1,550 sweeps to 1e-4, 0.8: 1,800): the clusters' reactions, not the damping, keep
+    them churning (not a periodic cycle: no period below 200 sweeps brings r back closer than
+    3e-4 relative, the change of one sweep). Returns the number of contacts reset."""
     r[:] = r_best
     assembled_contact_residuals(row_ptr, block_col, blocks, q, mu, r, residual)
     worst = 0.0
@@ -1102,7 +1113,7 @@ def _recover_stall(row_ptr, block_col, blocks, q, mu, r, r_best, residual):
         worst = max(worst, residual[c])
     reset = np.zeros(q.shape[0], dtype=np.bool_)
     for c in range(q.shape[0]):
-        if residual[c] >= RESET_RATIO * worst:
+        if residual[c] >= ratio * worst:
             reset[c] = True
             for k in range(row_ptr[c], row_ptr[c + 1]):
                 reset[block_col[k]] = True
@@ -1128,10 +1139,10 @@ def solve_nlgs_assembled(row_ptr, block_col, blocks, q, mu, r, tol, max_sweeps, 
     return value as ``solve_nlgs`` (open contacts skipped the same way); stats may have a third
     entry, receiving the number of stall recoveries.
 
-    With norm_kind 1, besides ``_adapt_relaxation``: a stall of RECOVERY_SWEEPS sweeps (and half
-    the sweeps done) without a new lowest error restarts the contacts carrying the residual from
-    the best iterate, under-relaxed (``_recover_stall``); a solve that ends above ``tol``
-    returns the best iterate it met and its error.
+    With norm_kind 1, besides ``_adapt_relaxation``: a long stall of the error (RECOVERY_SWEEPS)
+    restarts the contacts carrying the residual from the best iterate since the last recovery,
+    under-relaxed (``_recover_stall``); a solve that ends above ``tol`` returns the best iterate
+    it met and its error.
     """
     n_c = q.shape[0]
     if n_c == 0:
@@ -1151,9 +1162,13 @@ def solve_nlgs_assembled(row_ptr, block_col, blocks, q, mu, r, tol, max_sweeps, 
     best = np.inf
     best_sweep = 0
     lowest = np.inf
-    lowest_sweep = 0
+    segment = np.inf
+    reference = np.inf
+    reference_sweep = 0
+    first_relaxation = relaxation
     recoveries = 0
     r_best = r.copy()
+    r_segment = r.copy()
     residual = np.zeros(n_c)
     while sweeps < max_sweeps:
         _next_order(order, sweeps, ordering)
@@ -1191,15 +1206,23 @@ def solve_nlgs_assembled(row_ptr, block_col, blocks, q, mu, r, tol, max_sweeps, 
                 break
             if error < lowest:
                 lowest = error
-                lowest_sweep = sweeps
                 r_best[:] = r
-            if sweeps - lowest_sweep > max(RECOVERY_SWEEPS, sweeps // 2):
+            if error < segment:
+                segment = error
+                r_segment[:] = r
+            if error < RECOVERY_GAIN * reference:
+                reference = error
+                reference_sweep = sweeps
+            if sweeps - reference_sweep > max(RECOVERY_SWEEPS, sweeps // RECOVERY_SPAN):
                 # a long stall: restart the contacts that carry the residual, under-relaxed
                 recoveries += 1
-                _recover_stall(row_ptr, block_col, blocks, q, mu, r, r_best, residual)
+                _recover_stall(row_ptr, block_col, blocks, q, mu, r, r_segment, residual,
+                               RESET_RATIO ** recoveries)
                 idle[:] = 0
-                relaxation = max(MIN_RELAXATION, relaxation * STALL_FACTOR)
-                lowest_sweep = sweeps
+                relaxation = max(MIN_RELAXATION, first_relaxation * STALL_FACTOR ** recoveries)
+                segment = np.inf
+                reference = np.inf
+                reference_sweep = sweeps
                 best = np.inf
                 best_sweep = sweeps
             else:

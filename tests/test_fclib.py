@@ -277,7 +277,7 @@ def test_anderson_acceleration_meets_the_tolerance_in_fewer_sweeps(name):
 def test_rockpile_recovers_from_its_stall_to_1e_4_with_default_options(tmp_path, capsys):
     """RockPile_tob1 (463 contacts): plain NSGS and the stall-triggered under-relaxation alone
     stall at 5.6e-4 for 100,000 sweeps; the stall recovery (solver.nlgs._recover_stall)
-    reaches 1e-4 with the default options (7,102 sweeps when written). Error by numpy."""
+    reaches 1e-4 with the default options (4,939 sweeps when written). Error by numpy."""
     name = "RockPile_tob1.dat"
     reactions = tmp_path / "r.npy"
     code, out, err = run_cli(capsys, DATA / name, "--tolerance", "1e-4", "--json",
