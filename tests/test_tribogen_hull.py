@@ -93,3 +93,13 @@ def test_flat_sets_are_left_to_qhull_and_left_out():
     hulls = hull_cells(vertices, member, start, cells, D)
     assert list(hulls.cell) == [2]
     assert hulls.volume[0] == pytest.approx(ConvexHull(good).volume, rel=1e-12)
+
+
+def test_only_flat_sets_give_no_hulls():
+    """All sets flat (Qhull fails on each, or their hulls have no volume): no hull, no crash."""
+    rng = np.random.default_rng(4)
+    flat = np.column_stack([rng.uniform(0, D, (20, 2)), np.zeros(20)])
+    line = np.outer(np.linspace(0, 1, 6), [D, D, D])
+    vertices, member, start, cells = as_members([flat, line])
+    hulls = hull_cells(vertices, member, start, cells, D)
+    assert len(hulls.cell) == 0 and hulls.volume.shape == (0,) and hulls.centroid.shape == (0, 3)

@@ -252,15 +252,18 @@ def _measure(vertices, tcell, tris):
     vcell, vids = key // nv, key % nv
     slot = np.searchsorted(ok, vcell)
     count = np.bincount(slot, minlength=len(ok))
-    apex = np.column_stack([np.bincount(slot, weights=vertices[vids, k], minlength=len(ok)) for k in range(3)])
+    # (float casts: numpy's bincount of an empty array is int64 even with float weights)
+    apex = np.column_stack([np.bincount(slot, weights=vertices[vids, k], minlength=len(ok))
+                            for k in range(3)]).astype(np.float64)
     apex /= np.maximum(count, 1)[:, None]
     tslot = np.searchsorted(ok, tcell)
     a, b, cc = vertices[tris[:, 0]], vertices[tris[:, 1]], vertices[tris[:, 2]]
     p = apex[tslot]
     tv = np.abs(np.einsum("ij,ij->i", np.cross(b - a, cc - a), a - p)) / 6.0
     moment = (a + b + cc + p) / 4.0 * tv[:, None]
-    vol = np.bincount(tslot, weights=tv, minlength=len(ok))
-    centroid = np.column_stack([np.bincount(tslot, weights=moment[:, k], minlength=len(ok)) for k in range(3)])
+    vol = np.bincount(tslot, weights=tv, minlength=len(ok)).astype(np.float64)
+    centroid = np.column_stack([np.bincount(tslot, weights=moment[:, k], minlength=len(ok))
+                                for k in range(3)]).astype(np.float64)
     with np.errstate(invalid="ignore", divide="ignore"):
         centroid /= vol[:, None]
     return ok, vcell, vids, vol, centroid, tslot
