@@ -46,6 +46,7 @@ from solver.fclib import (BodyForm, GlobalProblem, LocalProblem, block_rows,  # 
 from solver.nlgs import _point_rows, _rigid_bodies, solve_nlgs, solve_nlgs_assembled  # noqa: E402,E501
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "fclib"
+# FCLIB problems on which plain NSGS stalls or crawls at 1e-6 (timed unless --skip-stalling)
 STALLING = {"RockPile_tob1.dat", "BoxesStack1-i100000-32.hdf5.dat",
             "OneObject-i100000-316.hdf5.dat", "OneObject-i100000-499.hdf5.dat"}
 UNSUPPORTED = {"test.hdf5", "Chute-ndof-768-nc-4-3.hdf5"}
@@ -248,7 +249,8 @@ def run_ours_matrix_free(body, tolerance, max_sweeps, cohesion=None, **options):
                            options.get("relaxation", 1.0), options.get("norm_kind", 1),
                            options.get("ordering", 0), options.get("check_every", 0), 0,
                            options.get("skip_open", True), options.get("acceleration", 0),
-                           options.get("point_form", True), stats)
+                           options.get("point_form", True), stats,
+                           options.get("extrapolate", False))
     seconds = time.process_time() - start
     r[:, 0] += cohesion
     return seconds, int(sweeps), int(stats[0]), r
@@ -263,7 +265,8 @@ def run_ours_assembled(blocked, local, tolerance, max_sweeps, **options):
                                      local.mu, r, tolerance, max_sweeps,
                                      options.get("relaxation", 1.0), 1,
                                      options.get("ordering", 0), options.get("check_every", 0),
-                                     0, options.get("skip_open", True), stats)
+                                     0, options.get("skip_open", True), stats,
+                                     options.get("extrapolate", False))
     return time.process_time() - start, int(sweeps), int(stats[0]), r
 
 
@@ -400,6 +403,10 @@ def main(argv=None):
     parser.add_argument("--acceleration", type=int, default=0,
                         help="1: NNCG momentum, 2: Anderson acceleration in the matrix-free "
                              "runs")
+    parser.add_argument("--extrapolate", action="store_true",
+                        help="drift extrapolation in our runs (solver.nlgs._drift_step)")
+    parser.add_argument("--skip-stalling", action="store_true",
+                        help="leave out the FCLIB problems on which plain NSGS stalls")
     parser.add_argument("--sample-size", type=float, default=200e-6,
                         help="lx = ly (m) of the generated sample whose shear-test NLGS problem "
                              "is timed (default 200e-6: about 2,000 grains; 0: none)")
@@ -413,7 +420,8 @@ def main(argv=None):
                              "temporary directory)")
     args = parser.parse_args(argv)
     options = dict(relaxation=args.relaxation, ordering=args.ordering,
-                   check_every=args.check_every, acceleration=args.acceleration)
+                   check_every=args.check_every, acceleration=args.acceleration,
+                   extrapolate=args.extrapolate)
     _warm_up()
     header = (f"{'problem':34s} {'n_c':>6s} {'solver':12s} {'tol':>7s} {'sweeps':>7s} "
               f"{'seconds':>9s} {'error':>9s} {'Mupd/s':>7s} {'x Sicon':>7s}")
@@ -422,7 +430,8 @@ def main(argv=None):
     problems = []
     if not args.no_fclib:
         for path in sorted(DATA.iterdir()):
-            if path.name in UNSUPPORTED or path.name == "README.md" or path.name in STALLING:
+            if path.name in UNSUPPORTED or path.name == "README.md" or \
+                    (args.skip_stalling and path.name in STALLING):
                 continue
             problems.append((path.name, lambda path=path: read_problem(path)))
     for pile in args.piles:
@@ -446,7 +455,8 @@ def main(argv=None):
     print(*lines, sep="\n")
     print()
     print(*rate_lines, sep="\n")
-    print(f"\nknown to stall for every NSGS (not timed): {', '.join(sorted(STALLING))}")
+    if args.skip_stalling:
+        print(f"\nleft out (plain NSGS stalls): {', '.join(sorted(STALLING))}")
 
 
 if __name__ == "__main__":

@@ -424,10 +424,10 @@ def _warm_up():
     r = np.zeros((1, 3))
     solve_nlgs(np.full(1, -1, dtype=np.int64), body, np.zeros_like(H), H, inv_mass, v,
                np.zeros((1, 3)), np.full(1, 0.5), np.zeros(1), r, 1e-8, 10, 1.0, NORM_NATURAL,
-               0, 0, 0, True, 0)
+               0, 0, 0, True, 0, True, None, False)
     solve_nlgs_assembled(np.array([0, 1], dtype=np.int64), body, np.eye(3)[None].copy(),
                          np.array([[-1.0, 0.1, 0.0]]), np.full(1, 0.5), np.zeros((1, 3)), 1e-8,
-                         10, 1.0, NORM_NATURAL, 0, 0, 0, True)
+                         10, 1.0, NORM_NATURAL, 0, 0, 0, True, None, False)
 
 
 def contract_error(local, r):
@@ -439,9 +439,11 @@ def contract_error(local, r):
 
 
 def solve_problem(problem, tolerance=1e-6, max_sweeps=100000, path="auto", relaxation=1.0,
-                  ordering=0, check_every=0, acceleration=0):
+                  ordering=0, check_every=0, acceleration=0, extrapolate=False):
     """Solve a Local/GlobalProblem from zero; returns Solution (error on the local form).
-    ``acceleration`` (1 = NNCG momentum, 2 = Anderson) applies to the matrix-free path only."""
+    ``acceleration`` (1 = NNCG momentum, 2 = Anderson) applies to the matrix-free path only;
+    ``extrapolate`` (jump a steady drift of the sweeps to its next status change,
+    ``solver.nlgs._drift_step``) to both."""
     _warm_up()
     n_c = problem.n_contact
     body = body_form(problem) if isinstance(problem, GlobalProblem) and path != "assembled" \
@@ -456,7 +458,8 @@ def solve_problem(problem, tolerance=1e-6, max_sweeps=100000, path="auto", relax
         start = time.perf_counter()
         sweeps, _ = solve_nlgs(body.body_a, body.body_b, body.Ha, body.Hb, body.inv_mass, v,
                                body.w, body.mu, cohesion, r, tolerance, max_sweeps, relaxation,
-                               NORM_NATURAL, ordering, check_every, 0, True, acceleration)
+                               NORM_NATURAL, ordering, check_every, 0, True, acceleration,
+                               True, None, extrapolate)
         seconds = time.perf_counter() - start
         used = "matrix-free"
     else:
@@ -466,7 +469,7 @@ def solve_problem(problem, tolerance=1e-6, max_sweeps=100000, path="auto", relax
         start = time.perf_counter()
         sweeps, _ = solve_nlgs_assembled(row_ptr, block_col, blocks, q, mu, r, tolerance,
                                          max_sweeps, relaxation, NORM_NATURAL, ordering,
-                                         check_every, 0, True)
+                                         check_every, 0, True, None, extrapolate)
         seconds = time.perf_counter() - start
         used = "assembled"
     return Solution(r=r, iterations=int(sweeps), error=contract_error(local, r), seconds=seconds,
@@ -503,6 +506,10 @@ def main(argv=None):
                         choices=("none", "nncg", "anderson"),
                         help="between sweeps (matrix-free path): nonsmooth conjugate-gradient "
                              "momentum (the flag alone: nncg) or Anderson acceleration")
+    parser.add_argument("--extrapolate", action="store_true",
+                        help="every 200 sweeps, jump a steady drift of the impulses (a "
+                             "hyperstatic problem whose contact statuses admit no solution) "
+                             "to the next contact-status change")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--save-reactions", metavar="R.npy",
                         help="write r as a (contacts, 3) float64 .npy")
@@ -518,7 +525,10 @@ def main(argv=None):
             raise FormatError(args.problem, "--path",
                               "matrix-free needs a global problem with block-diagonal M")
         solution = solve_problem(problem, args.tolerance, args.max_sweeps, args.path,
-                                 args.relaxation, acceleration={"none": 0, "nncg": 1, "anderson": 2}[args.acceleration])
+                                 args.relaxation,
+                                 acceleration={"none": 0, "nncg": 1, "anderson": 2}[
+                                     args.acceleration],
+                                 extrapolate=args.extrapolate)
     except FormatError as error:
         print(error, file=sys.stderr)
         return 2

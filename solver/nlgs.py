@@ -807,6 +807,129 @@ def _anderson_step(r, r_start, cohesion_of, mu_of, history, prev, gram, state, q
     return True
 
 
+# Drift extrapolation (``_drift_step``): snapshots of r every DRIFT_STRIDE sweeps
+DRIFT_STRIDE = 200
+DRIFT_CONSISTENCY = 0.05
+DRIFT_NEGLIGIBLE = 1e-3
+DRIFT_MIN_JUMP = 1.0
+DRIFT_OVERSHOOT = 1.01
+DRIFT_SLIDING = 1e-6
+
+
+@jit
+def _cone_exit(xn, x1, x2, dn, d1, d2, mu_c):
+    """Smallest t > 0 at which x + t d (a contact's cohesion-shifted impulse moving at d) leaves
+    the interior of its Coulomb cone or reaches the apex; inf if it never does. A contact on the
+    cone's surface (sliding) is only watched for the apex: it slides along the surface."""
+    t = np.inf
+    if dn < 0.0:
+        t = -xn / dn
+    tangential2 = x1 * x1 + x2 * x2
+    if tangential2 >= ((1.0 - DRIFT_SLIDING) * mu_c * xn) ** 2:
+        return t
+    # g(t) = mu^2 (xn + t dn)^2 - |x_t + t d_t|^2 = A t^2 + B t + C, C > 0 inside the cone
+    mu2 = mu_c * mu_c
+    A = mu2 * dn * dn - (d1 * d1 + d2 * d2)
+    B = 2.0 * (mu2 * xn * dn - (x1 * d1 + x2 * d2))
+    C = mu2 * xn * xn - tangential2
+    if A == 0.0:
+        if B < 0.0:
+            t = min(t, -C / B)
+        return t
+    disc = B * B - 4.0 * A * C
+    if disc < 0.0:
+        return t
+    root = math.sqrt(disc)
+    half = -0.5 * (B + root if B >= 0.0 else B - root)
+    for candidate in (half / A, C / half if half != 0.0 else -1.0):
+        if candidate > 0.0 and xn + candidate * dn >= 0.0:
+            t = min(t, candidate)
+    return t
+
+
+@jit
+def _drift_step(r, cohesion_of, mu_of, snaps, state, move):
+    """Extrapolate a drift of the sweeps to its next breakpoint; True when r was moved.
+
+    On a hyperstatic problem (a sphere sliding against three walls; W singular) the sweeps can
+    find no solution with the contact statuses they have: r then drifts along a null direction
+    of W at a constant rate, the error barely moving, until some contact reaches the apex of its
+    cone or the surface of it and changes status, after which they converge (FCLIB's
+    spheres-in-a-box: plateaus of 20,000-60,000 sweeps at 2.6e-6, each ended by one contact
+    reaching the apex). Called every DRIFT_STRIDE sweeps with the current r: with d1, d2 the
+    changes of r over the last two strides, a drift is |d2 - d1| <= DRIFT_CONSISTENCY |d1|. The
+    breakpoint is the earliest t (in strides) at which a contact that drifts consistently (its
+    own |d2 - d1| <= DRIFT_CONSISTENCY |d2|, |d2| above DRIFT_NEGLIGIBLE of the largest) leaves
+    its cone's interior or reaches its apex (``_cone_exit``); if t > DRIFT_MIN_JUMP, every
+    contact is moved by DRIFT_OVERSHOOT t d2 and projected on its cone, so that the status
+    changes now instead of after t strides. The move is left in ``move`` for the caller to
+    scatter into v; the snapshots restart from the new iterate.
+
+    snaps : (2, n_c, 3) the r of the two previous calls; state : (1,) float64, snapshots held."""
+    n_c = r.shape[0]
+    held = int(state[0])
+    drift = False
+    if held >= 2:
+        change2 = 0.0
+        gap2 = 0.0
+        largest = 0.0
+        for c in range(n_c):
+            norm2 = 0.0
+            for k in range(3):
+                d_new = r[c, k] - snaps[1, c, k]
+                d_old = snaps[1, c, k] - snaps[0, c, k]
+                change2 += d_old * d_old
+                gap2 += (d_new - d_old) * (d_new - d_old)
+                norm2 += d_new * d_new
+            largest = max(largest, norm2)
+        drift = change2 > 0.0 and gap2 <= DRIFT_CONSISTENCY * DRIFT_CONSISTENCY * change2
+    if drift:
+        t = np.inf
+        floor2 = DRIFT_NEGLIGIBLE * DRIFT_NEGLIGIBLE * largest
+        limit2 = DRIFT_CONSISTENCY * DRIFT_CONSISTENCY
+        for c in range(n_c):
+            xn = r[c, 0] + cohesion_of[c]
+            if xn <= 0.0:
+                continue
+            dn = r[c, 0] - snaps[1, c, 0]
+            d1 = r[c, 1] - snaps[1, c, 1]
+            d2 = r[c, 2] - snaps[1, c, 2]
+            norm2 = dn * dn + d1 * d1 + d2 * d2
+            if norm2 <= floor2:
+                continue
+            en = dn - (snaps[1, c, 0] - snaps[0, c, 0])
+            e1 = d1 - (snaps[1, c, 1] - snaps[0, c, 1])
+            e2 = d2 - (snaps[1, c, 2] - snaps[0, c, 2])
+            if en * en + e1 * e1 + e2 * e2 > limit2 * norm2:
+                continue
+            t = min(t, _cone_exit(xn, r[c, 1], r[c, 2], dn, d1, d2, mu_of[c]))
+        if t > DRIFT_MIN_JUMP and t < np.inf:
+            f = DRIFT_OVERSHOOT * t
+            for c in range(n_c):
+                coh = cohesion_of[c]
+                p0, p1, p2 = project_cone(r[c, 0] + coh + f * (r[c, 0] - snaps[1, c, 0]),
+                                          r[c, 1] + f * (r[c, 1] - snaps[1, c, 1]),
+                                          r[c, 2] + f * (r[c, 2] - snaps[1, c, 2]), mu_of[c])
+                p0 -= coh
+                move[c, 0] = p0 - r[c, 0]
+                move[c, 1] = p1 - r[c, 1]
+                move[c, 2] = p2 - r[c, 2]
+                r[c, 0] = p0
+                r[c, 1] = p1
+                r[c, 2] = p2
+                snaps[1, c, 0] = p0
+                snaps[1, c, 1] = p1
+                snaps[1, c, 2] = p2
+            state[0] = 1.0
+            return True
+    for c in range(n_c):
+        for k in range(3):
+            snaps[0, c, k] = snaps[1, c, k]
+            snaps[1, c, k] = r[c, k]
+    state[0] = min(held + 1, 2)
+    return False
+
+
 STALL_SWEEPS = 500
 STALL_FACTOR = 0.8
 MIN_RELAXATION = 0.5
@@ -862,7 +985,7 @@ def _change_error(norm_kind, sum_dr, sum_r, acc):
 @jit
 def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max_sweeps,
                relaxation, norm_kind, ordering=0, check_every=0, seed=0, skip_open=True,
-               acceleration=0, point_form=True, stats=None):
+               acceleration=0, point_form=True, stats=None, extrapolate=False):
     """Matrix-free NLGS through body velocities (see module docstring and NLGS_INTERFACE.md).
 
     body_a, body_b : (n_c,) int64, body index or -1 (no body).
@@ -885,7 +1008,10 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
     ANDERSON_STRIDE sweeps (``_anderson_step``); point_form : use the compact point-contact
     rows when every contact is a point contact between rigid bodies (``_point_rows``,
     ``_rigid_bodies``; the same iterates up to rounding, 2.7x less memory per contact);
-    stats : None, or (>= 2,) int64 receiving [local solves done, natural-map evaluations].
+    stats : None, or (>= 2,) int64 receiving [local solves done, natural-map evaluations] and,
+    if it has a third entry, the drift jumps made; extrapolate : every DRIFT_STRIDE sweeps, jump
+    a steady drift of r to its next contact-status change (``_drift_step``; never within the
+    last DRIFT_STRIDE sweeps of ``max_sweeps``).
     Returns (sweeps done, final error in the chosen norm).
     """
     n_c = Ha.shape[0]
@@ -956,6 +1082,9 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
     mu_work = rows[:, ROW_MU].copy()
     cohesion_work = rows[:, ROW_COHESION].copy()
     change_before = 0.0
+    snaps = np.zeros((2 if extrapolate else 0, n_c, 3))
+    drift_state = np.zeros(1)
+    jumps = 0
     while sweeps < max_sweeps:
         _next_order(order, sweeps, ordering)
         if acceleration == ACCELERATION_NNCG or (acceleration == ACCELERATION_ANDERSON and
@@ -991,11 +1120,24 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
             if _anderson_step(r_work, r_start, cohesion_work, mu_work, history, prev, gram,
                               aa_state, quiet, move):
                 _scatter_all(point, rows, bodies, v_work, ia, ib, none, move)
+        if extrapolate and sweeps % DRIFT_STRIDE == 0 and sweeps + DRIFT_STRIDE <= max_sweeps:
+            if _drift_step(r_work, cohesion_work, mu_work, snaps, drift_state, move):
+                _scatter_all(point, rows, bodies, v_work, ia, ib, none, move)
+                jumps += 1
+                idle[:] = 0
+                # the accelerations restart from the new iterate
+                aa_state[0] = 0.0
+                aa_state[3] = 0.0
+                quiet[:] = 0
+                direction[:] = 0.0
+                change_before = 0.0
     v[:] = v_work[:n_b]
     r[permutation] = r_work
     if stats is not None:
         stats[0] = updates
         stats[1] = checks
+        if stats.shape[0] > 2:
+            stats[2] = jumps
     return sweeps, error
 
 
@@ -1130,14 +1272,15 @@ def _recover_stall(row_ptr, block_col, blocks, q, mu, r, r_best, residual, ratio
 @jit
 def solve_nlgs_assembled(row_ptr, block_col, blocks, q, mu, r, tol, max_sweeps, relaxation,
                          norm_kind, ordering=0, check_every=0, seed=0, skip_open=True,
-                         stats=None):
+                         stats=None, extrapolate=False):
     """NLGS on an assembled local problem u = W r + q (no cohesion), W in 3x3 block rows.
 
     row_ptr : (n_c + 1,) int64; block_col : (n_blocks,) int64; blocks : (n_blocks, 3, 3)
     float64, block k = W[3 c : 3 c + 3, 3 j : 3 j + 3] for c the row of k and j = block_col[k];
     q : (n_c, 3); mu : (n_c,); r : (n_c, 3) IN warm start, OUT solution. Other arguments and the
-    return value as ``solve_nlgs`` (open contacts skipped the same way); stats may have a third
-    entry, receiving the number of stall recoveries.
+    return value as ``solve_nlgs`` (open contacts skipped the same way, drift extrapolation
+    the same); stats may have a third entry, receiving the number of stall recoveries, and a
+    fourth, the drift jumps.
 
     With norm_kind 1, besides ``_adapt_relaxation``: a long stall of the error (RECOVERY_SWEEPS)
     restarts the contacts carrying the residual from the best iterate since the last recovery,
@@ -1170,6 +1313,11 @@ def solve_nlgs_assembled(row_ptr, block_col, blocks, q, mu, r, tol, max_sweeps, 
     r_best = r.copy()
     r_segment = r.copy()
     residual = np.zeros(n_c)
+    snaps = np.zeros((2 if extrapolate else 0, n_c, 3))
+    drift_state = np.zeros(1)
+    move = np.zeros((n_c if extrapolate else 0, 3))
+    no_cohesion = np.zeros(n_c if extrapolate else 0)
+    jumps = 0
     while sweeps < max_sweeps:
         _next_order(order, sweeps, ordering)
         sum_dr = 0.0
@@ -1229,6 +1377,10 @@ def solve_nlgs_assembled(row_ptr, block_col, blocks, q, mu, r, tol, max_sweeps, 
                 best, best_sweep, relaxation = _adapt_relaxation(error, sweeps, best,
                                                                  best_sweep, relaxation)
             next_check = sweeps + _check_interval(check_every, sweeps)
+        if extrapolate and sweeps % DRIFT_STRIDE == 0 and sweeps + DRIFT_STRIDE <= max_sweeps:
+            if _drift_step(r, no_cohesion, mu, snaps, drift_state, move):
+                jumps += 1
+                idle[:] = 0
     if error > lowest:
         # stopped above the tolerance: return the best iterate met
         r[:] = r_best
@@ -1238,4 +1390,6 @@ def solve_nlgs_assembled(row_ptr, block_col, blocks, q, mu, r, tol, max_sweeps, 
         stats[1] = checks
         if stats.shape[0] > 2:
             stats[2] = recoveries
+        if stats.shape[0] > 3:
+            stats[3] = jumps
     return sweeps, error

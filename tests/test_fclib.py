@@ -309,3 +309,27 @@ def test_stall_recovery_never_triggers_where_the_solve_converges(name):
     sweeps, error = solve_nlgs_assembled(row_ptr, block_col, blocks, q, local.mu, r, 1e-6,
                                          100000, 1.0, 1, 0, 0, 0, True, stats)
     assert error <= 1e-6 and stats[2] == 0
+
+
+@pytest.mark.parametrize("name, path", [("spheres-in-a-box-98-i10000-256-10.hdf5", "matrix-free"),
+                                        ("BoxesStack1-i100000-32.hdf5.dat", "assembled")])
+def test_drift_extrapolation_solves_the_hyperstatic_problems_where_nsgs_crawls(name, path,
+                                                                              tmp_path, capsys):
+    """Plain NSGS drifts for ~100,000 sweeps at a few 1e-6 on these (Siconos's fc3d_nsgs
+    takes 119,119 sweeps to 1e-6 on spheres-in-a-box); jumping the drift to its next status
+    change gets there in about 8,000-8,500."""
+    reports = {}
+    for flag in ("", "--extrapolate"):
+        reactions = tmp_path / f"r{flag}.npy"
+        code, out, err = run_cli(capsys, DATA / name, "--tolerance", "1e-6", "--json",
+                                 "--max-sweeps", "20000", "--save-reactions", reactions,
+                                 *([flag] if flag else []))
+        report = json.loads(out)
+        assert report["path"] == path
+        W, q, mu = reference_local(DATA / name)
+        error = contract_error_numpy(W, q, mu, np.load(reactions))
+        assert report["error"] == pytest.approx(error, rel=1e-6)
+        reports[flag] = (code, report["iterations"], error)
+    assert reports[""][0] == 1 and reports[""][2] > 1e-6      # capped at 20,000 sweeps
+    code, sweeps, error = reports["--extrapolate"]
+    assert code == 0 and error <= 1e-6 and sweeps <= 10000
