@@ -342,6 +342,7 @@ class Engine:
         self.ordering = ORDERINGS[nscd["ordering"]]
         self.acceleration = ACCELERATIONS[nscd["acceleration"]]
         self.check_every = int(nscd["check_every"])
+        self.extrapolate = bool(nscd["extrapolate"])
         smallest = float(model.shape_size.min())
         self.alert = float(nscd["alert_distance"]) or 0.05 * smallest
         self.step_alert = self.alert
@@ -521,7 +522,8 @@ class Engine:
         w, mu, cohesion, r = law
         return solve_nlgs(*problem, self.inv_mass, v, w, mu, cohesion, r, self.tolerance,
                           max_sweeps, self.relaxation, norm_kind, self.ordering, self.check_every,
-                          seed, True, self.acceleration if acceleration < 0 else acceleration)
+                          seed, True, self.acceleration if acceleration < 0 else acceleration,
+                          True, None, self.extrapolate)
 
     def step(self, state):
         """Advance ``state`` by one step h in place; returns a :class:`StepInfo`."""

@@ -101,6 +101,7 @@ def test_scene_resolves_defaults_and_round_trips(tmp_path):
     (('force_z = [[0.0, 0.0], [1.0, -5.0]]', 'force_x = [[0.0, 0.0]]'), "force_x: dof x already"),
     (('[groups.floor]', '[groups.extra]\nmotion = "free"\n[groups.floor]'), "groups.extra: the sample has no"),
     (('[groups.floor]', '[nscd]\nacceleration = "aitken"\n[groups.floor]'), "nscd.acceleration: must be"),
+    (('[groups.floor]', '[nscd]\nextrapolate = "yes"\n[groups.floor]'), "nscd.extrapolate: must be"),
 ])
 def test_scene_errors_name_file_and_key(tmp_path, edit, key):
     write_two_cubes(tmp_path / "s.h5")

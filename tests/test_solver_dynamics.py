@@ -125,8 +125,11 @@ def test_every_ordering_carries_a_stack_of_five_cubes(tmp_path, ordering):
     assert engine.monitor_impulse[2] / engine.h == pytest.approx(-weight, rel=1e-3)
 
 
-@pytest.mark.parametrize("natural_check,acceleration", [(True, False), (False, False), (True, "anderson")])
-def test_heavy_cube_on_light_ones_floor_carries_the_weight(tmp_path, natural_check, acceleration):
+@pytest.mark.parametrize("natural_check,acceleration,extrapolate",
+                         [(True, False, False), (False, False, False), (True, "anderson", False),
+                          (True, False, True)])
+def test_heavy_cube_on_light_ones_floor_carries_the_weight(tmp_path, natural_check, acceleration,
+                                                           extrapolate):
     # mass ratio 1:1000 (comparisons.hard_cases 'mass_ratio_1_1000'): three light cubes under
     # one 1000 times denser; default NLGS settings ('quad' 1e-4, 1000 sweeps). Gauss-Seidel
     # contracts by ~1 - 3e-4 per sweep here (1-D estimate), so a small relative change is no
@@ -141,7 +144,8 @@ def test_heavy_cube_on_light_ones_floor_carries_the_weight(tmp_path, natural_che
         {"floor": {"motion": "fixed"}, "light": {"motion": "free"},
          "heavy": {"motion": "free", "density": 1000 * density}},
         {"gravity": [0, 0, -G], "friction": 0.3, "density": density},
-        nscd={"time_step": 1e-4, "natural_check": natural_check, "acceleration": acceleration},
+        nscd={"time_step": 1e-4, "natural_check": natural_check, "acceleration": acceleration,
+              "extrapolate": extrapolate},
         monitor="floor")
     weight = 1003 * density * side ** 3 * G
     start = state.position.copy()

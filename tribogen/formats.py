@@ -405,6 +405,9 @@ SCENE_SPEC = {
                               else 'must be false, true (= "nncg") or "anderson"',
                               "between NLGS sweeps: nonsmooth conjugate-gradient momentum (true or "
                               "\"nncg\") or Anderson acceleration of the sweep map (\"anderson\")"),
+        "extrapolate": _Spec(False, _boolean, "every 200 NLGS sweeps, jump a steady drift of the impulses "
+                             "(hyperstatic contacts whose statuses admit no solution) to the next "
+                             "status change"),
         "check_every": _Spec(0, lambda v: None if isinstance(v, int) and not isinstance(v, bool) and v >= 0
                              else "must be an integer >= 0", "sweeps between natural-map checks; 0 = adaptive"),
         "alert_distance": _Spec(0.0, _nonneg, "m; 0 = 5% of the smallest grain size"),
