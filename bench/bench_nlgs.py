@@ -270,7 +270,7 @@ def run_ours_assembled(blocked, local, tolerance, max_sweeps, **options):
     return time.process_time() - start, int(sweeps), int(stats[0]), r
 
 
-def run_siconos(local, max_sweeps, workdir):
+def run_siconos(local, max_sweeps, workdir, tolerances=TOLERANCES):
     """[{tolerance, seconds, sweeps, error, info}] from fc3d_nsgs, and the reactions."""
     coo = sparse.coo_matrix(local.W)
     data_path = os.path.join(workdir, "problem.npz")
@@ -282,7 +282,7 @@ def run_siconos(local, max_sweeps, workdir):
     env["PATH"] = "/usr/bin:/bin"
     prefix = os.path.join(workdir, "siconos_r")
     done = subprocess.run(["/usr/bin/python3.11", "-s", script, data_path,
-                           json.dumps(list(TOLERANCES)), str(max_sweeps), prefix],
+                           json.dumps(list(tolerances)), str(max_sweeps), prefix],
                           capture_output=True, text=True, env=env, cwd=workdir)
     if done.returncode != 0:
         raise RuntimeError(f"siconos failed: {done.stderr.strip()[-400:]}")
@@ -339,7 +339,7 @@ def _rate(value):
 
 
 def bench_problem(name, problem, max_sweeps, skip_siconos, options, lines, rate_lines,
-                  body=None, cohesion=None, assembled=True):
+                  body=None, cohesion=None, assembled=True, tolerances=TOLERANCES):
     """Time one problem (a Local/GlobalProblem, or with ``body`` given: that BodyForm and
     ``problem`` its local form) at every tolerance; rows go to ``lines``. ``assembled``: also
     time our assembled path (its raw rate is always measured)."""
@@ -356,10 +356,10 @@ def bench_problem(name, problem, max_sweeps, skip_siconos, options, lines, rate_
     if not skip_siconos:
         with tempfile.TemporaryDirectory() as workdir:
             try:
-                siconos = run_siconos(local, max_sweeps, workdir)
+                siconos = run_siconos(local, max_sweeps, workdir, tolerances)
             except RuntimeError as error:
                 print(f"{name}: {error}", file=sys.stderr)
-    for index, tolerance in enumerate(TOLERANCES):
+    for index, tolerance in enumerate(tolerances):
         baseline = siconos[index]["seconds"] if siconos else None
         first = len(lines)
         if siconos:
@@ -405,6 +405,9 @@ def main(argv=None):
                              "runs")
     parser.add_argument("--extrapolate", action="store_true",
                         help="drift extrapolation in our runs (solver.nlgs._drift_step)")
+    parser.add_argument("--tolerances", type=float, nargs="+", default=list(TOLERANCES))
+    parser.add_argument("--skip-assembled", action="store_true",
+                        help="time only Siconos and our matrix-free path (long runs to 1e-6)")
     parser.add_argument("--skip-stalling", action="store_true",
                         help="leave out the FCLIB problems on which plain NSGS stalls")
     parser.add_argument("--sample-size", type=float, default=200e-6,
@@ -445,11 +448,12 @@ def main(argv=None):
         # our assembled path is not timed there: W has ~100 blocks per row (0.8 M updates/s)
         bench_problem(f"shear {args.sample_size:g} m, step {args.warmup}", local,
                       args.sample_max_sweeps, args.skip_siconos, options, lines, rate_lines,
-                      body, cohesion, assembled=False)
+                      body, cohesion, assembled=False, tolerances=args.tolerances)
     for name, make in problems:
         problem = make()
         cap = args.max_sweeps if problem.n_contact <= 20000 else args.max_sweeps_large
-        bench_problem(name, problem, cap, args.skip_siconos, options, lines, rate_lines)
+        bench_problem(name, problem, cap, args.skip_siconos, options, lines, rate_lines,
+                      assembled=not args.skip_assembled, tolerances=args.tolerances)
     print()
     print(header)
     print(*lines, sep="\n")
