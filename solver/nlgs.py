@@ -660,6 +660,19 @@ def _momentum_step(r, r_start, direction, change_before, move):
     return change
 
 
+@jit
+def _move_to_cone(r, move, c, x0, x1, x2, coh, mu_c):
+    """r[c] <- the projection of x on contact c's cohesion-shifted cone; the change in move[c]."""
+    p0, p1, p2 = project_cone(x0 + coh, x1, x2, mu_c)
+    p0 -= coh
+    move[c, 0] = p0 - r[c, 0]
+    move[c, 1] = p1 - r[c, 1]
+    move[c, 2] = p2 - r[c, 2]
+    r[c, 0] = p0
+    r[c, 1] = p1
+    r[c, 2] = p2
+
+
 ANDERSON_MEMORY = 5
 ANDERSON_STRIDE = 2
 ANDERSON_REGULARISATION = 1e-12
@@ -795,15 +808,7 @@ def _anderson_step(r, r_start, cohesion_of, mu_of, history, prev, gram, state, q
             x0 -= gamma[i] * history[c, col, 0]
             x1 -= gamma[i] * history[c, col, 1]
             x2 -= gamma[i] * history[c, col, 2]
-        coh = cohesion_of[c]
-        p0, p1, p2 = project_cone(x0 + coh, x1, x2, mu_of[c])
-        p0 -= coh
-        move[c, 0] = p0 - r[c, 0]
-        move[c, 1] = p1 - r[c, 1]
-        move[c, 2] = p2 - r[c, 2]
-        r[c, 0] = p0
-        r[c, 1] = p1
-        r[c, 2] = p2
+        _move_to_cone(r, move, c, x0, x1, x2, cohesion_of[c], mu_of[c])
     return True
 
 
@@ -906,20 +911,12 @@ def _drift_step(r, cohesion_of, mu_of, snaps, state, move):
         if t > DRIFT_MIN_JUMP and t < np.inf:
             f = DRIFT_OVERSHOOT * t
             for c in range(n_c):
-                coh = cohesion_of[c]
-                p0, p1, p2 = project_cone(r[c, 0] + coh + f * (r[c, 0] - snaps[1, c, 0]),
-                                          r[c, 1] + f * (r[c, 1] - snaps[1, c, 1]),
-                                          r[c, 2] + f * (r[c, 2] - snaps[1, c, 2]), mu_of[c])
-                p0 -= coh
-                move[c, 0] = p0 - r[c, 0]
-                move[c, 1] = p1 - r[c, 1]
-                move[c, 2] = p2 - r[c, 2]
-                r[c, 0] = p0
-                r[c, 1] = p1
-                r[c, 2] = p2
-                snaps[1, c, 0] = p0
-                snaps[1, c, 1] = p1
-                snaps[1, c, 2] = p2
+                _move_to_cone(r, move, c, r[c, 0] + f * (r[c, 0] - snaps[1, c, 0]),
+                              r[c, 1] + f * (r[c, 1] - snaps[1, c, 1]),
+                              r[c, 2] + f * (r[c, 2] - snaps[1, c, 2]), cohesion_of[c],
+                              mu_of[c])
+                for k in range(3):
+                    snaps[1, c, k] = r[c, k]
             state[0] = 1.0
             return True
     for c in range(n_c):
