@@ -611,24 +611,30 @@ def drift_snapshots(x, d):
     return np.stack([x - 2.0 * d, x - d])
 
 
-def test_a_steady_drift_jumps_to_the_first_status_change_and_stays_in_the_cones():
+@pytest.mark.parametrize("cohesion_value", [0.0, 0.2])
+def test_a_steady_drift_jumps_to_the_first_status_change_and_stays_in_the_cones(cohesion_value):
+    """With cohesion c the cone is shifted (r + c e_N in the Coulomb cone): the same drift of
+    r + c e_N gives the same jump."""
     mu = np.array([0.5, 0.5, 0.3])
-    cohesion = np.zeros(3)
+    cohesion = np.full(3, cohesion_value)
+    shift = np.array([cohesion_value, 0.0, 0.0])
     # contact 0 sticks and drifts to its cone surface at t = 4 strides; contact 1 slides toward
     # its apex, reached at t = 10; contact 2 is open and does not move
-    x = np.array([[1.0, 0.0, 0.0], [1.0, 0.5, 0.0], [0.0, 0.0, 0.0]])
+    shifted = np.array([[1.0, 0.0, 0.0], [1.0, 0.5, 0.0], [0.0, 0.0, 0.0]])
+    x = shifted - shift
     d = np.array([[0.0, 0.125, 0.0], [-0.1, -0.05, 0.0], [0.0, 0.0, 0.0]])
     r = x.copy()
     snaps = drift_snapshots(x, d)
     state = np.array([2.0])
     move = np.zeros((3, 3))
     assert _drift_step(r, cohesion, mu, snaps, state, move)
-    expected = project_cone_numpy(x + DRIFT_OVERSHOOT * 4.0 * d, mu)
-    np.testing.assert_allclose(r, expected, rtol=1e-12, atol=1e-15)
-    np.testing.assert_allclose(move, expected - x, rtol=1e-12, atol=1e-15)
+    expected = project_cone_numpy(shifted + DRIFT_OVERSHOOT * 4.0 * d, mu) - shift
+    np.testing.assert_allclose(r, expected, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(move, expected - x, rtol=1e-12, atol=1e-14)
     # past the breakpoint, projected: contact 0 now on its cone's surface
-    assert np.hypot(r[0, 1], r[0, 2]) == pytest.approx(mu[0] * r[0, 0], rel=1e-12)
-    assert np.all(np.hypot(r[:, 1], r[:, 2]) <= mu * r[:, 0] * (1 + 1e-12))
+    rs = r + shift
+    assert np.hypot(rs[0, 1], rs[0, 2]) == pytest.approx(mu[0] * rs[0, 0], rel=1e-12)
+    assert np.all(np.hypot(rs[:, 1], rs[:, 2]) <= mu * rs[:, 0] * (1 + 1e-12))
     # the snapshots restart from the new iterate: no second jump until two more strides
     assert state[0] == 1.0
     assert not _drift_step(r, cohesion, mu, snaps, state, move)
