@@ -966,6 +966,35 @@ def _check_interval(check_every, sweeps):
     return max(1, sweeps // 16)
 
 
+PREDICT_SHARE = 0.8
+PREDICT_REACH = 4.0
+PREDICT_UNTIL = 64
+
+
+@jit
+def _predicted_interval(check_every, sweeps, error, last_error, last_sweeps, tol):
+    """``_check_interval``, lengthened while the error falls: at the rate of the last two
+    checks the tolerance is ``needed`` sweeps away; the next check comes after PREDICT_SHARE of
+    them, but never later than half the sweeps done so far, and only while ``needed`` is
+    within PREDICT_REACH times the sweeps done (on a plateau the rate says nothing of when the
+    error will drop), and only in the first PREDICT_UNTIL sweeps, where the fixed schedule
+    checks after every sweep or two (Spheres-i099 reaches 1e-4 in 17 sweeps: 11 checks instead
+    of 17); later the fixed schedule's checks cost under 4% and their times steer the adaptive
+    relaxation (``_adapt_relaxation``), which a longer reach would move (spheres-in-a-box's
+    median sweeps to 1e-6 over eight orderings: 4,149 fixed, 5,201 predicted throughout,
+    4,147 predicted in the first 64 sweeps). Matrix-free path only."""
+    base = _check_interval(check_every, sweeps)
+    if check_every > 0 or sweeps >= PREDICT_UNTIL or not last_error > error > tol or \
+            sweeps <= last_sweeps:
+        return base
+    rate = math.log(error / last_error) / (sweeps - last_sweeps)
+    needed = math.log(tol / error) / rate
+    if needed > PREDICT_REACH * sweeps:
+        # a plateau, or the tolerance far off: the fixed schedule
+        return base
+    return max(base, min(int(PREDICT_SHARE * needed), sweeps // 2))
+
+
 NORM_QUAD, NORM_NATURAL, NORM_MAXM = 0, 1, 2
 ACCELERATION_NNCG, ACCELERATION_ANDERSON = 1, 2
 ORDER_PERMUTED = 4
@@ -1082,6 +1111,8 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
     snaps = np.zeros((2 if extrapolate else 0, n_c, 3))
     drift_state = np.zeros(1)
     jumps = 0
+    last_error = np.inf
+    last_check = 0
     while sweeps < max_sweeps:
         _next_order(order, sweeps, ordering)
         if acceleration == ACCELERATION_NNCG or (acceleration == ACCELERATION_ANDERSON and
@@ -1108,7 +1139,10 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
                 break
             best, best_sweep, relaxation = _adapt_relaxation(error, sweeps, best, best_sweep,
                                                              relaxation)
-            next_check = sweeps + _check_interval(check_every, sweeps)
+            next_check = sweeps + _predicted_interval(check_every, sweeps, error, last_error,
+                                                      last_check, tol)
+            last_error = error
+            last_check = sweeps
         if acceleration == ACCELERATION_NNCG and sweeps < max_sweeps:
             change_before = _momentum_step(r_work, r_start, direction, change_before, move)
             _scatter_all(point, rows, bodies, v_work, ia, ib, none, move)

@@ -14,6 +14,7 @@ import scipy.sparse
 import scipy.sparse.linalg
 
 from solver.fclib import GlobalProblem, LocalProblem, body_form, main, read_problem
+from solver.nlgs import solve_nlgs
 
 DATA = Path("/work/shared/data/fclib")
 if not DATA.is_dir():
@@ -333,3 +334,27 @@ def test_drift_extrapolation_solves_the_hyperstatic_problems_where_nsgs_crawls(n
     assert reports[""][0] == 1 and reports[""][2] > 1e-6      # capped at 20,000 sweeps
     code, sweeps, error = reports["--extrapolate"]
     assert code == 0 and error <= 1e-6 and sweeps <= 10000
+
+
+def test_predicted_early_checks_stop_as_checking_every_sweep_does_with_fewer_checks():
+    """Spheres-i099 reaches 1e-4 in 17 sweeps (random order, Anderson): checking after every
+    sweep costs 17 checks;
+    the predicted schedule (``solver.nlgs._predicted_interval``) stops within two sweeps of it
+    with at most two thirds of the checks, on an answer that meets the tolerance."""
+    problem = read_problem(DATA / "Spheres-i099-356-679.hdf5")
+    body = body_form(problem)
+    W, q, mu = reference_local(DATA / "Spheres-i099-356-679.hdf5")
+    runs = {}
+    for check_every in (1, 0):
+        r = np.zeros((mu.size, 3))
+        v = body.v_free.copy()
+        stats = np.zeros(2, dtype=np.int64)
+        sweeps, error = solve_nlgs(body.body_a, body.body_b, body.Ha, body.Hb, body.inv_mass, v,
+                                   body.w, body.mu, np.zeros(mu.size), r, 1e-4, 1000, 1.0, 1, 4,
+                                   check_every, 0, True, 2, True, stats, False)
+        assert contract_error_numpy(W, q, mu, r) <= 1e-4
+        runs[check_every] = (int(sweeps), int(stats[1]))
+    (every, every_checks), (predicted, predicted_checks) = runs[1], runs[0]
+    assert every_checks == every
+    assert every <= predicted <= every + 2, runs
+    assert predicted_checks <= 2 * every // 3, runs

@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from solver.local import solve_local_coulomb, symmetric_inverse
-from solver.nlgs import (DRIFT_OVERSHOOT, DRIFT_STRIDE, _cone_exit, _drift_step, _point_rows,
-                         _rigid_bodies, natural_map_error, solve_nlgs, solve_nlgs_assembled)
+from solver.nlgs import (DRIFT_OVERSHOOT, DRIFT_STRIDE, _check_interval, _cone_exit, _drift_step,
+                         _point_rows, _predicted_interval, _rigid_bodies, natural_map_error,
+                         solve_nlgs, solve_nlgs_assembled)
 
 GRAVITY = 9.81
 STEP = 1e-3
@@ -671,3 +672,18 @@ def test_extrapolation_leaves_a_solve_without_drift_unchanged():
     assert results[0][0] == results[1][0]
     np.testing.assert_array_equal(results[0][1], results[1][1])
     np.testing.assert_array_equal(results[0][2], results[1][2])
+
+
+def test_predicted_check_interval_follows_the_rate_early_and_the_fixed_schedule_after():
+    # error 1e-2 at sweep 10, 1e-3 at sweep 20: 1e-6 is 30 sweeps away at that rate; 0.8 of
+    # them is 24, capped at half the sweeps done (10)
+    assert _predicted_interval(0, 20, 1e-3, 1e-2, 10, 1e-6) == 10
+    # 1e-4 is 10 sweeps away: 0.8 of them
+    assert _predicted_interval(0, 20, 1e-3, 1e-2, 10, 1e-4) == 8
+    # a plateau (the tolerance 1,000 sweeps away at that rate): the fixed schedule
+    assert _predicted_interval(0, 20, 0.99e-3, 1e-3, 10, 1e-6) == _check_interval(0, 20)
+    # a rising error, a fixed check_every, or past the early sweeps: the fixed schedule
+    assert _predicted_interval(0, 20, 2e-3, 1e-3, 10, 1e-6) == _check_interval(0, 20)
+    assert _predicted_interval(3, 20, 1e-3, 1e-2, 10, 1e-6) == 3
+    assert _predicted_interval(0, 64, 1e-3, 1e-2, 54, 1e-6) == _check_interval(0, 64)
+
