@@ -67,13 +67,17 @@ _, sbm = sn.SBM_from_csparse(3, problem.M.matrix2.csc)
 problem = sn.FrictionContactProblem(3, sn.NM_new_SBM(n, n, sbm), data["q"], data["mu"])
 out = []
 for tolerance in json.loads(sys.argv[2]):
-    r = np.zeros(n); u = np.zeros(n)
-    options = sn.SolverOptions(sn.SICONOS_FRICTION_3D_NSGS)
-    options.iparam[sn.SICONOS_IPARAM_MAX_ITER] = int(sys.argv[3])
-    options.dparam[sn.SICONOS_DPARAM_TOL] = tolerance
-    start = time.process_time()
-    info = sn.fc3d_nsgs(problem, r, u, options)
-    seconds = time.process_time() - start
+    seconds = float("inf")
+    for repeat in range(5):      # the best of 5 identical runs when one takes under 0.1 s
+        r = np.zeros(n); u = np.zeros(n)
+        options = sn.SolverOptions(sn.SICONOS_FRICTION_3D_NSGS)
+        options.iparam[sn.SICONOS_IPARAM_MAX_ITER] = int(sys.argv[3])
+        options.dparam[sn.SICONOS_DPARAM_TOL] = tolerance
+        start = time.process_time()
+        info = sn.fc3d_nsgs(problem, r, u, options)
+        seconds = min(seconds, time.process_time() - start)
+        if seconds >= 0.1:
+            break
     out.append(dict(tolerance=tolerance, info=int(info), seconds=seconds,
                     sweeps=int(options.iparam[sn.SICONOS_IPARAM_ITER_DONE]),
                     error=float(options.dparam[sn.SICONOS_DPARAM_RESIDU])))
@@ -236,38 +240,64 @@ def engine_problem(size, warmup, workdir):
 
 # ------------------------------------------------------------------------------ runs
 
+# a solve shorter than SHORT CPU s is timed as the best of REPEATS identical runs (ours and
+# Siconos's alike): a single millisecond timing is mostly noise on these machines
+SHORT = 0.1
+REPEATS = 5
+
+
+def best_of(solve_once):
+    """(CPU seconds, result) of ``solve_once()`` -> (seconds of the solver call alone, result):
+    one run, or the least time of REPEATS if short."""
+    seconds, result = solve_once()
+    if seconds < SHORT:
+        for _ in range(REPEATS - 1):
+            seconds = min(seconds, solve_once()[0])
+    return seconds, result
+
+
 def run_ours_matrix_free(body, tolerance, max_sweeps, cohesion=None, **options):
     """(CPU seconds, sweeps, local solves, r' = r + cohesion e_N) of solve_nlgs from zero."""
     n_c = body.mu.size
     cohesion = np.zeros(n_c) if cohesion is None else cohesion
-    r = np.zeros((n_c, 3))
-    v = body.v_free.copy()
-    stats = np.zeros(2, dtype=np.int64)
-    start = time.process_time()
-    sweeps, _ = solve_nlgs(body.body_a, body.body_b, body.Ha, body.Hb, body.inv_mass, v, body.w,
-                           body.mu, cohesion, r, tolerance, max_sweeps,
-                           options.get("relaxation", 1.0), options.get("norm_kind", 1),
-                           options.get("ordering", 0), options.get("check_every", 0), 0,
-                           options.get("skip_open", True), options.get("acceleration", 0),
-                           options.get("point_form", True), stats,
-                           options.get("extrapolate", False))
-    seconds = time.process_time() - start
+    settings = (options.get("relaxation", 1.0), options.get("norm_kind", 1),
+                options.get("ordering", 0), options.get("check_every", 0), 0,
+                options.get("skip_open", True), options.get("acceleration", 0),
+                options.get("point_form", True))
+    extrapolate = options.get("extrapolate", False)
+
+    def solve_once():
+        r = np.zeros((n_c, 3))
+        v = body.v_free.copy()
+        stats = np.zeros(2, dtype=np.int64)
+        start = time.process_time()
+        sweeps, _ = solve_nlgs(body.body_a, body.body_b, body.Ha, body.Hb, body.inv_mass, v,
+                               body.w, body.mu, cohesion, r, tolerance, max_sweeps, *settings,
+                               stats, extrapolate)
+        return time.process_time() - start, (sweeps, stats, r)
+
+    seconds, (sweeps, stats, r) = best_of(solve_once)
     r[:, 0] += cohesion
     return seconds, int(sweeps), int(stats[0]), r
 
 
 def run_ours_assembled(blocked, local, tolerance, max_sweeps, **options):
     row_ptr, block_col, blocks = blocked
-    r = np.zeros((local.mu.size, 3))
-    stats = np.zeros(2, dtype=np.int64)
-    start = time.process_time()
-    sweeps, _ = solve_nlgs_assembled(row_ptr, block_col, blocks, np.ascontiguousarray(local.q),
-                                     local.mu, r, tolerance, max_sweeps,
-                                     options.get("relaxation", 1.0), 1,
-                                     options.get("ordering", 0), options.get("check_every", 0),
-                                     0, options.get("skip_open", True), stats,
-                                     options.get("extrapolate", False))
-    return time.process_time() - start, int(sweeps), int(stats[0]), r
+    q = np.ascontiguousarray(local.q)
+    settings = (options.get("relaxation", 1.0), 1, options.get("ordering", 0),
+                options.get("check_every", 0), 0, options.get("skip_open", True))
+    extrapolate = options.get("extrapolate", False)
+
+    def solve_once():
+        r = np.zeros((local.mu.size, 3))
+        stats = np.zeros(2, dtype=np.int64)
+        start = time.process_time()
+        sweeps, _ = solve_nlgs_assembled(row_ptr, block_col, blocks, q, local.mu, r, tolerance,
+                                         max_sweeps, *settings, stats, extrapolate)
+        return time.process_time() - start, (sweeps, stats, r)
+
+    seconds, (sweeps, stats, r) = best_of(solve_once)
+    return seconds, int(sweeps), int(stats[0]), r
 
 
 def run_siconos(local, max_sweeps, workdir, tolerances=TOLERANCES):
