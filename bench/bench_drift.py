@@ -27,7 +27,7 @@ PROBLEMS = ("spheres-in-a-box-98-i10000-256-10.hdf5", "BoxesStack1-i100000-32.hd
             "RockPile_tob1.dat")
 
 
-def solve(problem, local, body, seed, extrapolate, tolerance, max_sweeps):
+def solve(local, body, seed, extrapolate, tolerance, max_sweeps):
     """(sweeps, jumps, CPU s, CONTRACT error) of one solve from zero."""
     n_c = local.mu.size
     r = np.zeros((n_c, 3))
@@ -70,7 +70,7 @@ def main(argv=None):
         for extrapolate in (False, True):
             counts, times = [], []
             for seed in seeds:
-                sweeps, jumps, seconds, error = solve(problem, local, body, seed, extrapolate,
+                sweeps, jumps, seconds, error = solve(local, body, seed, extrapolate,
                                                       args.tolerance, args.max_sweeps)
                 counts.append(sweeps)
                 times.append(seconds)

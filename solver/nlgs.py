@@ -56,6 +56,11 @@ on the cube piles, the sheared sample and the FCLIB global problems (to 1e-4: th
 instead of 858, the 24x24x6 pile 1231 instead of 2696; Spheres-i099 29 sweeps to 1e-6 instead
 of 163), each sweep costing 1.1-1.4 times a plain one.
 
+Drift extrapolation (``extrapolate``, both paths; ``_drift_step``): every DRIFT_STRIDE sweeps,
+a steady drift of r (the statuses admit no solution on a hyperstatic problem, and r creeps along
+a null direction of W) is jumped to the next contact-status change: FCLIB's spheres-in-a-box to
+1e-6 in a median 4,149 sweeps over eight orderings instead of 134,313 (bench/bench_drift.py).
+
 The assembled path (``solve_nlgs_assembled``) runs the same local solver on a local problem
 ``u = W r + q`` given as 3x3 blocks in block-compressed rows (FCLIB local problems, or a global
 problem with a general M condensed to W = H^T M^-1 H).
