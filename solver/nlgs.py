@@ -251,29 +251,29 @@ def _next_order(order, sweep, ordering):
             order[i], order[j] = order[j], order[i]
 
 
-@jit
-def _update_contact(wrow, base, singular_c, c, q0, q1, q2, mu_c, coh, r, relaxation):
+@jit(inline="always")
+def _update_contact(table, base, singular_c, c, q0, q1, q2, mu_c, coh, r, relaxation):
     """Solve contact c's local problem u = W_cc r' + q' and store r; return dr (three floats).
 
-    wrow[base : base + 12] : the six entries of W_cc then of its (pseudo-)inverse;
+    table[c, base : base + 12] : the six entries of W_cc then of its (pseudo-)inverse;
     (q0, q1, q2) : the current local velocity u_c, from which this contact's own part is removed.
     """
-    w00 = wrow[base]
-    w01 = wrow[base + 1]
-    w02 = wrow[base + 2]
-    w11 = wrow[base + 3]
-    w12 = wrow[base + 4]
-    w22 = wrow[base + 5]
+    w00 = table[c, base]
+    w01 = table[c, base + 1]
+    w02 = table[c, base + 2]
+    w11 = table[c, base + 3]
+    w12 = table[c, base + 4]
+    w22 = table[c, base + 5]
     o0 = r[c, 0] + coh
     o1 = r[c, 1]
     o2 = r[c, 2]
     l0 = q0 - (w00 * o0 + w01 * o1 + w02 * o2)
     l1 = q1 - (w01 * o0 + w11 * o1 + w12 * o2)
     l2 = q2 - (w02 * o0 + w12 * o1 + w22 * o2)
-    n0, n1, n2 = solve_local_coulomb(w00, w01, w02, w11, w12, w22, wrow[base + 6],
-                                     wrow[base + 7], wrow[base + 8], wrow[base + 9],
-                                     wrow[base + 10], wrow[base + 11], singular_c, l0, l1, l2,
-                                     mu_c, o0, o1, o2)
+    n0, n1, n2 = solve_local_coulomb(w00, w01, w02, w11, w12, w22, table[c, base + 6],
+                                     table[c, base + 7], table[c, base + 8], table[c, base + 9],
+                                     table[c, base + 10], table[c, base + 11], singular_c,
+                                     l0, l1, l2, mu_c, o0, o1, o2)
     if relaxation != 1.0:
         n0, n1, n2 = project_cone(relaxation * n0 + (1.0 - relaxation) * o0,
                                   relaxation * n1 + (1.0 - relaxation) * o1,
@@ -402,72 +402,72 @@ def _point_rows(body_a, body_b, Ha, Hb, blocks, singular, w, mu, cohesion):
     return rows, True
 
 
-@jit
-def _row_velocity(point, row, v, a, b):
+@jit(inline="always")
+def _row_velocity(point, rows, c, v, a, b):
     """u_c = H_c^T v + w_c from a row (three floats). Generic rows: a, b may be -1. Point rows:
     u = F^T ((v_b + omega_b x l_b) - (v_a + omega_a x l_a)) + w, a and b always valid rows of v
     (the massless last row of v stands for "no body")."""
-    u0 = row[ROW_OFFSET]
-    u1 = row[ROW_OFFSET + 1]
-    u2 = row[ROW_OFFSET + 2]
+    u0 = rows[c, ROW_OFFSET]
+    u1 = rows[c, ROW_OFFSET + 1]
+    u2 = rows[c, ROW_OFFSET + 2]
     if point:
-        la0 = row[POINT_LEVER_A]
-        la1 = row[POINT_LEVER_A + 1]
-        la2 = row[POINT_LEVER_A + 2]
-        lb0 = row[POINT_LEVER_B]
-        lb1 = row[POINT_LEVER_B + 1]
-        lb2 = row[POINT_LEVER_B + 2]
+        la0 = rows[c, POINT_LEVER_A]
+        la1 = rows[c, POINT_LEVER_A + 1]
+        la2 = rows[c, POINT_LEVER_A + 2]
+        lb0 = rows[c, POINT_LEVER_B]
+        lb1 = rows[c, POINT_LEVER_B + 1]
+        lb2 = rows[c, POINT_LEVER_B + 2]
         g0 = v[b, 0] + v[b, 4] * lb2 - v[b, 5] * lb1 - (v[a, 0] + v[a, 4] * la2 - v[a, 5] * la1)
         g1 = v[b, 1] + v[b, 5] * lb0 - v[b, 3] * lb2 - (v[a, 1] + v[a, 5] * la0 - v[a, 3] * la2)
         g2 = v[b, 2] + v[b, 3] * lb1 - v[b, 4] * lb0 - (v[a, 2] + v[a, 3] * la1 - v[a, 4] * la0)
         f = POINT_FRAME
-        u0 += row[f] * g0 + row[f + 3] * g1 + row[f + 6] * g2
-        u1 += row[f + 1] * g0 + row[f + 4] * g1 + row[f + 7] * g2
-        u2 += row[f + 2] * g0 + row[f + 5] * g1 + row[f + 8] * g2
+        u0 += rows[c, f] * g0 + rows[c, f + 3] * g1 + rows[c, f + 6] * g2
+        u1 += rows[c, f + 1] * g0 + rows[c, f + 4] * g1 + rows[c, f + 7] * g2
+        u2 += rows[c, f + 2] * g0 + rows[c, f + 5] * g1 + rows[c, f + 8] * g2
         return u0, u1, u2
     if a >= 0:
         for j in range(6):
             vj = v[a, j]
-            u0 += row[GENERIC_HA + 3 * j] * vj
-            u1 += row[GENERIC_HA + 3 * j + 1] * vj
-            u2 += row[GENERIC_HA + 3 * j + 2] * vj
+            u0 += rows[c, GENERIC_HA + 3 * j] * vj
+            u1 += rows[c, GENERIC_HA + 3 * j + 1] * vj
+            u2 += rows[c, GENERIC_HA + 3 * j + 2] * vj
     if b >= 0:
         for j in range(6):
             vj = v[b, j]
-            u0 += row[GENERIC_HB + 3 * j] * vj
-            u1 += row[GENERIC_HB + 3 * j + 1] * vj
-            u2 += row[GENERIC_HB + 3 * j + 2] * vj
+            u0 += rows[c, GENERIC_HB + 3 * j] * vj
+            u1 += rows[c, GENERIC_HB + 3 * j + 1] * vj
+            u2 += rows[c, GENERIC_HB + 3 * j + 2] * vj
     return u0, u1, u2
 
 
-@jit
-def _row_normal_velocity(point, row, v, a, b):
+@jit(inline="always")
+def _row_normal_velocity(point, rows, c, v, a, b):
     """u_c[0] alone, computed exactly as ``_row_velocity`` computes it (the same operations in
     the same order, so the same bits): the take-off test of a contact without impulse."""
-    u0 = row[ROW_OFFSET]
+    u0 = rows[c, ROW_OFFSET]
     if point:
-        la0 = row[POINT_LEVER_A]
-        la1 = row[POINT_LEVER_A + 1]
-        la2 = row[POINT_LEVER_A + 2]
-        lb0 = row[POINT_LEVER_B]
-        lb1 = row[POINT_LEVER_B + 1]
-        lb2 = row[POINT_LEVER_B + 2]
+        la0 = rows[c, POINT_LEVER_A]
+        la1 = rows[c, POINT_LEVER_A + 1]
+        la2 = rows[c, POINT_LEVER_A + 2]
+        lb0 = rows[c, POINT_LEVER_B]
+        lb1 = rows[c, POINT_LEVER_B + 1]
+        lb2 = rows[c, POINT_LEVER_B + 2]
         g0 = v[b, 0] + v[b, 4] * lb2 - v[b, 5] * lb1 - (v[a, 0] + v[a, 4] * la2 - v[a, 5] * la1)
         g1 = v[b, 1] + v[b, 5] * lb0 - v[b, 3] * lb2 - (v[a, 1] + v[a, 5] * la0 - v[a, 3] * la2)
         g2 = v[b, 2] + v[b, 3] * lb1 - v[b, 4] * lb0 - (v[a, 2] + v[a, 3] * la1 - v[a, 4] * la0)
         f = POINT_FRAME
-        u0 += row[f] * g0 + row[f + 3] * g1 + row[f + 6] * g2
+        u0 += rows[c, f] * g0 + rows[c, f + 3] * g1 + rows[c, f + 6] * g2
         return u0
     if a >= 0:
         for j in range(6):
-            u0 += row[GENERIC_HA + 3 * j] * v[a, j]
+            u0 += rows[c, GENERIC_HA + 3 * j] * v[a, j]
     if b >= 0:
         for j in range(6):
-            u0 += row[GENERIC_HB + 3 * j] * v[b, j]
+            u0 += rows[c, GENERIC_HB + 3 * j] * v[b, j]
     return u0
 
 
-@jit
+@jit(inline="always")
 def _point_push(bodies, v, body, l0, l1, l2, p0, p1, p2, sign):
     """v[body] += sign * M^-1 [p; l x p] for a rigid body (BODY_WIDTH layout)."""
     m0 = sign * (l1 * p2 - l2 * p1)
@@ -481,30 +481,30 @@ def _point_push(bodies, v, body, l0, l1, l2, p0, p1, p2, sign):
     v[body, 5] += bodies[body, 9] * m0 + bodies[body, 10] * m1 + bodies[body, 11] * m2
 
 
-@jit
-def _row_scatter(point, row, bodies, v, a, b, none, d0, d1, d2):
+@jit(inline="always")
+def _row_scatter(point, rows, c, bodies, v, a, b, none, d0, d1, d2):
     """v += M^-1 H_c d for the impulse change d of one contact (rows as ``_row_velocity``;
     ``none``: the index of the "no body" row of v in the point layout)."""
     if point:
         f = POINT_FRAME
-        p0 = row[f] * d0 + row[f + 1] * d1 + row[f + 2] * d2
-        p1 = row[f + 3] * d0 + row[f + 4] * d1 + row[f + 5] * d2
-        p2 = row[f + 6] * d0 + row[f + 7] * d1 + row[f + 8] * d2
+        p0 = rows[c, f] * d0 + rows[c, f + 1] * d1 + rows[c, f + 2] * d2
+        p1 = rows[c, f + 3] * d0 + rows[c, f + 4] * d1 + rows[c, f + 5] * d2
+        p2 = rows[c, f + 6] * d0 + rows[c, f + 7] * d1 + rows[c, f + 8] * d2
         if b != none:
-            _point_push(bodies, v, b, row[POINT_LEVER_B], row[POINT_LEVER_B + 1],
-                        row[POINT_LEVER_B + 2], p0, p1, p2, 1.0)
+            _point_push(bodies, v, b, rows[c, POINT_LEVER_B], rows[c, POINT_LEVER_B + 1],
+                        rows[c, POINT_LEVER_B + 2], p0, p1, p2, 1.0)
         if a != none:
-            _point_push(bodies, v, a, row[POINT_LEVER_A], row[POINT_LEVER_A + 1],
-                        row[POINT_LEVER_A + 2], p0, p1, p2, -1.0)
+            _point_push(bodies, v, a, rows[c, POINT_LEVER_A], rows[c, POINT_LEVER_A + 1],
+                        rows[c, POINT_LEVER_A + 2], p0, p1, p2, -1.0)
         return
     if a >= 0:
         for j in range(6):
-            v[a, j] += (row[GENERIC_MHA + 3 * j] * d0 + row[GENERIC_MHA + 3 * j + 1] * d1
-                        + row[GENERIC_MHA + 3 * j + 2] * d2)
+            v[a, j] += (rows[c, GENERIC_MHA + 3 * j] * d0 + rows[c, GENERIC_MHA + 3 * j + 1] * d1
+                        + rows[c, GENERIC_MHA + 3 * j + 2] * d2)
     if b >= 0:
         for j in range(6):
-            v[b, j] += (row[GENERIC_MHB + 3 * j] * d0 + row[GENERIC_MHB + 3 * j + 1] * d1
-                        + row[GENERIC_MHB + 3 * j + 2] * d2)
+            v[b, j] += (rows[c, GENERIC_MHB + 3 * j] * d0 + rows[c, GENERIC_MHB + 3 * j + 1] * d1
+                        + rows[c, GENERIC_MHB + 3 * j + 2] * d2)
 
 
 @jit
@@ -512,8 +512,15 @@ def _scatter_all(point, rows, bodies, v, ia, ib, none, x):
     """v += M^-1 H x for impulses x (n_c, 3) of every contact."""
     for c in range(rows.shape[0]):
         if x[c, 0] != 0.0 or x[c, 1] != 0.0 or x[c, 2] != 0.0:
-            _row_scatter(point, rows[c], bodies, v, ia[c], ib[c], none, x[c, 0], x[c, 1],
+            _row_scatter(point, rows, c, bodies, v, ia[c], ib[c], none, x[c, 0], x[c, 1],
                          x[c, 2])
+
+
+@jit
+def _resync(point, rows, bodies, v, v_start, ia, ib, none, r):
+    """v = v_start + M^-1 H r, recomputed from scratch (v_start: v_free)."""
+    v[:, :] = v_start
+    _scatter_all(point, rows, bodies, v, ia, ib, none, r)
 
 
 @jit
@@ -523,10 +530,9 @@ def _rows_natural_map_sums(point, rows, v, ia, ib, r):
     sum_u = 0.0
     sum_r = 0.0
     for c in range(rows.shape[0]):
-        row = rows[c]
-        u0, u1, u2 = _row_velocity(point, row, v, ia[c], ib[c])
-        r0 = r[c, 0] + row[ROW_COHESION]
-        f0, f1, f2 = natural_map_residual(r0, r[c, 1], r[c, 2], u0, u1, u2, row[ROW_MU])
+        u0, u1, u2 = _row_velocity(point, rows, c, v, ia[c], ib[c])
+        r0 = r[c, 0] + rows[c, ROW_COHESION]
+        f0, f1, f2 = natural_map_residual(r0, r[c, 1], r[c, 2], u0, u1, u2, rows[c, ROW_MU])
         sum_f += f0 * f0 + f1 * f1 + f2 * f2
         sum_u += u0 * u0 + u1 * u1 + u2 * u2
         sum_r += r0 * r0 + r[c, 1] * r[c, 1] + r[c, 2] * r[c, 2]
@@ -539,18 +545,18 @@ IDLE_VISIT = 4
 MAXM_WRWR, MAXM_WRR, MAXM_DVOR, MAXM_DVDV, MAXM_DVDVRR, MAXM_ACTIVE, MAXM_WIDTH = range(7)
 
 
-@jit
-def _maxm_accumulate(wrow, base, d0, d1, d2, r0, r1, r2, acc):
+@jit(inline="always")
+def _maxm_accumulate(table, c, base, d0, d1, d2, r0, r1, r2, acc):
     """Add one contact to LMGC90's 'Maxm' sums: WR = W_cc r (the velocity of the contact's own
     impulse), DV = W_cc dr (its change in this sweep), over the contacts carrying an impulse."""
     if r0 == 0.0 and r1 == 0.0 and r2 == 0.0 and d0 == 0.0 and d1 == 0.0 and d2 == 0.0:
         return
-    w00 = wrow[base]
-    w01 = wrow[base + 1]
-    w02 = wrow[base + 2]
-    w11 = wrow[base + 3]
-    w12 = wrow[base + 4]
-    w22 = wrow[base + 5]
+    w00 = table[c, base]
+    w01 = table[c, base + 1]
+    w02 = table[c, base + 2]
+    w11 = table[c, base + 3]
+    w12 = table[c, base + 4]
+    w22 = table[c, base + 5]
     wr0 = w00 * r0 + w01 * r1 + w02 * r2
     wr1 = w01 * r0 + w11 * r1 + w12 * r2
     wr2 = w02 * r0 + w12 * r1 + w22 * r2
@@ -610,32 +616,31 @@ def _sweep(order, point, rows, bodies, v, ia, ib, none, r, relaxation, idle, swe
         c = order[idx]
         if skip_open and idle[c] >= IDLE_SWEEPS and (sweep + c) % IDLE_VISIT != 0:
             continue
-        row = rows[c]
         a = ia[c]
         b = ib[c]
-        coh = row[ROW_COHESION]
+        coh = rows[c, ROW_COHESION]
         if coh == 0.0 and r[c, 0] == 0.0 and r[c, 1] == 0.0 and r[c, 2] == 0.0 and \
-                _row_normal_velocity(point, row, v, a, b) >= 0.0:
+                _row_normal_velocity(point, rows, c, v, a, b) >= 0.0:
             # no impulse and separating: the local solve would return r = 0 (take-off), so
             # nothing changes but the idle count (the common case of a loose sample)
             updates += 1
             idle[c] += 1
             continue
-        u0, u1, u2 = _row_velocity(point, row, v, a, b)
+        u0, u1, u2 = _row_velocity(point, rows, c, v, a, b)
         was_open = r[c, 0] + coh == 0.0
-        d0, d1, d2 = _update_contact(row, ROW_W, row[ROW_SINGULAR] != 0.0, c, u0, u1, u2,
-                                     row[ROW_MU], coh, r, relaxation)
+        d0, d1, d2 = _update_contact(rows, ROW_W, rows[c, ROW_SINGULAR] != 0.0, c, u0, u1, u2,
+                                     rows[c, ROW_MU], coh, r, relaxation)
         updates += 1
         if was_open and r[c, 0] + coh == 0.0:
             idle[c] += 1
         else:
             idle[c] = 0
         if d0 != 0.0 or d1 != 0.0 or d2 != 0.0:
-            _row_scatter(point, row, bodies, v, a, b, none, d0, d1, d2)
+            _row_scatter(point, rows, c, bodies, v, a, b, none, d0, d1, d2)
         sum_dr += d0 * d0 + d1 * d1 + d2 * d2
         sum_r += r[c, 0] * r[c, 0] + r[c, 1] * r[c, 1] + r[c, 2] * r[c, 2]
         if maxm:
-            _maxm_accumulate(row, ROW_W, d0, d1, d2, r[c, 0], r[c, 1], r[c, 2], acc)
+            _maxm_accumulate(rows, c, ROW_W, d0, d1, d2, r[c, 0], r[c, 1], r[c, 2], acc)
     return sum_dr, sum_r, updates
 
 
@@ -681,10 +686,14 @@ def _move_to_cone(r, move, c, x0, x1, x2, coh, mu_c):
 ANDERSON_MEMORY = 5
 ANDERSON_STRIDE = 2
 ANDERSON_REGULARISATION = 1e-12
+# v is recomputed from r (v_free + M^-1 H r) after this many Anderson moves of v, and before a
+# converged check is believed: the moves' rounding (~1e-13 of |v| each) never accumulates
+ANDERSON_RESYNC = 32
 
 
 @jit
-def _anderson_step(r, r_start, cohesion_of, mu_of, history, prev, gram, state, quiet, move):
+def _anderson_step(r, r_start, cohesion_of, mu_of, history, prev, gram, state, quiet, move,
+                   v, v_history, v_prev):
     """Anderson acceleration (type II, Walker & Ni 2011) of the sweeps seen as a fixed-point
     map g = G(x): with f = g - x the change over the last ANDERSON_STRIDE sweeps (x =
     ``r_start``, g = ``r``), dF and dG the last m = ANDERSON_MEMORY differences of f and of g
@@ -692,9 +701,14 @@ def _anderson_step(r, r_start, cohesion_of, mu_of, history, prev, gram, state, q
     Cholesky) and the new iterate x' = P_K(g - dG gamma), projected contact by contact on its
     cohesion-shifted cone. Safeguard: a call whose |f| grew against the previous one clears the
     memory and leaves r alone (the next iterates are plain sweeps until the memory fills again),
-    so a nonsmooth turn (contacts changing status) costs no more than a restart. The move
-    x' - g is left in ``move`` for the caller to scatter into v through M^-1 H; r becomes x'.
-    The convergence test is always made on g, right after a sweep.
+    so a nonsmooth turn (contacts changing status) costs no more than a restart. The convergence
+    test is always made on g, right after a sweep.
+
+    The body velocities follow without a pass over the contacts: v is affine in r (v = v_free +
+    M^-1 H r), so the differences dV of v between two calls, kept beside dG, give v' = v - dV
+    gamma, the velocities of g - dG gamma; only the contacts whose g - dG gamma the projection
+    moves leave that move (P_K(x) - x) in ``move``, for the caller to scatter into v through
+    M^-1 H (the other entries of ``move`` are zero). r becomes x'.
 
     history : (n_c, 2 m, 3) float64, per contact the dF then the dG columns (a ring, so that
     a call reads each contact's history in one piece); prev : (n_c, 2, 3) f and g of the
@@ -703,46 +717,33 @@ def _anderson_step(r, r_start, cohesion_of, mu_of, history, prev, gram, state, q
     calls in a row at which the contact had no impulse before and after the sweeps: from m + 1
     on its stored columns and f, g are all zero and it moves nothing, so the call skips it (but
     for zeroing its new column) -- the same iterates, at a fraction of the cost when most
-    contacts are open (the sheared sample: 86%). Returns True when r was moved."""
+    contacts are open (the sheared sample: 86%); v : (n_rows, 6) the body velocities;
+    v_history : (m, n_rows, 6) the dV columns (same ring); v_prev : (n_rows, 6) v at the
+    previous call. Returns True when r was moved."""
     m = gram.shape[0]
     n_c = r.shape[0]
-    nf2 = 0.0
-    for c in range(n_c):
-        for k in range(3):
-            d = r[c, k] - r_start[c, k]
-            nf2 += d * d
-        if r[c, 0] == 0.0 and r[c, 1] == 0.0 and r[c, 2] == 0.0 and r_start[c, 0] == 0.0 and \
-                r_start[c, 1] == 0.0 and r_start[c, 2] == 0.0:
-            if quiet[c] <= m:
-                quiet[c] += 1
-        else:
-            quiet[c] = 0
     count = int(state[0])
     j = int(state[1])
     seen = state[3] != 0.0
-    restart = seen and nf2 > state[2]
-    state[2] = nf2
-    state[3] = 1.0
-    if restart or not seen:
-        state[0] = 0
-        for c in range(n_c):
-            if quiet[c] > m:
-                continue
-            for k in range(3):
-                prev[c, 0, k] = r[c, k] - r_start[c, k]
-                prev[c, 1, k] = r[c, k]
-        return False
     if count < m:
         count += 1
     # ring positions of the stored columns, newest (j) first
     cols = np.empty(count, dtype=np.int64)
     for i in range(count):
         cols[i] = (j - i) % m
-    # one pass: the new column, f and g kept for the next call, the new column's products with
-    # the stored ones, and the right-hand side dF^T f
+    # one pass: |f|^2, the quiet counts, the new column, f and g kept for the next call, the
+    # new column's products with the stored ones and the right-hand side dF^T f (wasted, and
+    # the new column overwritten by the next call, when this call turns out to be a restart)
+    nf2 = 0.0
     dots = np.zeros(count)
     b = np.zeros(count)
     for c in range(n_c):
+        if r[c, 0] == 0.0 and r[c, 1] == 0.0 and r[c, 2] == 0.0 and r_start[c, 0] == 0.0 and \
+                r_start[c, 1] == 0.0 and r_start[c, 2] == 0.0:
+            if quiet[c] <= m:
+                quiet[c] += 1
+        else:
+            quiet[c] = 0
         if quiet[c] > m:
             for k in range(3):
                 history[c, j, k] = 0.0
@@ -751,6 +752,7 @@ def _anderson_step(r, r_start, cohesion_of, mu_of, history, prev, gram, state, q
         for k in range(3):
             g = r[c, k]
             f = g - r_start[c, k]
+            nf2 += f * f
             df = f - prev[c, 0, k]
             history[c, j, k] = df
             history[c, m + j, k] = g - prev[c, 1, k]
@@ -760,6 +762,18 @@ def _anderson_step(r, r_start, cohesion_of, mu_of, history, prev, gram, state, q
                 h = history[c, cols[i], k]
                 dots[i] += df * h
                 b[i] += h * f
+    restart = seen and nf2 > state[2]
+    state[2] = nf2
+    state[3] = 1.0
+    n_rows = v.shape[0]
+    if restart or not seen:
+        state[0] = 0
+        v_prev[:, :] = v
+        return False
+    for row in range(n_rows):
+        for k in range(6):
+            v_history[j, row, k] = v[row, k] - v_prev[row, k]
+            v_prev[row, k] = v[row, k]
     for i in range(count):
         gram[j, cols[i]] = dots[i]
         gram[cols[i], j] = dots[i]
@@ -799,11 +813,17 @@ def _anderson_step(r, r_start, cohesion_of, mu_of, history, prev, gram, state, q
         for t in range(i + 1, count):
             acc -= L[t, i] * gamma[t]
         gamma[i] = acc / L[i, i]
+    for i in range(count):
+        col = cols[i]
+        gi = gamma[i]
+        for row in range(n_rows):
+            for k in range(6):
+                v[row, k] -= gi * v_history[col, row, k]
     for c in range(n_c):
+        move[c, 0] = 0.0
+        move[c, 1] = 0.0
+        move[c, 2] = 0.0
         if quiet[c] > m:
-            move[c, 0] = 0.0
-            move[c, 1] = 0.0
-            move[c, 2] = 0.0
             continue
         x0 = r[c, 0]
         x1 = r[c, 1]
@@ -813,7 +833,21 @@ def _anderson_step(r, r_start, cohesion_of, mu_of, history, prev, gram, state, q
             x0 -= gamma[i] * history[c, col, 0]
             x1 -= gamma[i] * history[c, col, 1]
             x2 -= gamma[i] * history[c, col, 2]
-        _move_to_cone(r, move, c, x0, x1, x2, cohesion_of[c], mu_of[c])
+        coh = cohesion_of[c]
+        mu_c = mu_of[c]
+        if math.sqrt(x1 * x1 + x2 * x2) <= mu_c * (x0 + coh):
+            r[c, 0] = x0
+            r[c, 1] = x1
+            r[c, 2] = x2
+            continue
+        p0, p1, p2 = project_cone(x0 + coh, x1, x2, mu_c)
+        p0 -= coh
+        move[c, 0] = p0 - x0
+        move[c, 1] = p1 - x1
+        move[c, 2] = p2 - x2
+        r[c, 0] = p0
+        r[c, 1] = p1
+        r[c, 2] = p2
     return True
 
 
@@ -1085,6 +1119,7 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
     if norm_kind == NORM_NATURAL:
         zero = np.zeros((n_c, 3))
         sum_q = _rows_natural_map_sums(point, rows, v_work, ia, ib, zero)[1]
+    v_start = v_work.copy()
     _scatter_all(point, rows, bodies, v_work, ia, ib, none, r_work)
     if ordering == 2:
         np.random.seed(seed)
@@ -1110,6 +1145,8 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
     gram = np.zeros((m_aa, m_aa))
     aa_state = np.zeros(4)
     quiet = np.zeros(n_c if m_aa else 0, dtype=np.int64)
+    v_history = np.zeros((m_aa, n_b + 1 if m_aa else 0, 6))
+    v_prev = np.zeros((n_b + 1 if m_aa else 0, 6))
     mu_work = rows[:, ROW_MU].copy()
     cohesion_work = rows[:, ROW_COHESION].copy()
     change_before = 0.0
@@ -1118,6 +1155,8 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
     jumps = 0
     last_error = np.inf
     last_check = 0
+    # Anderson moves of v since it was last recomputed from r
+    unsynced = 0
     while sweeps < max_sweeps:
         _next_order(order, sweeps, ordering)
         if acceleration == ACCELERATION_NNCG or (acceleration == ACCELERATION_ANDERSON and
@@ -1140,6 +1179,12 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
             sum_f, sum_u, sum_rr = _rows_natural_map_sums(point, rows, v_work, ia, ib, r_work)
             checks += 1
             error = _relative_error(sum_f, sum_q, sum_u, sum_rr)
+            if error <= tol and unsynced:
+                _resync(point, rows, bodies, v_work, v_start, ia, ib, none, r_work)
+                unsynced = 0
+                sum_f, sum_u, sum_rr = _rows_natural_map_sums(point, rows, v_work, ia, ib,
+                                                              r_work)
+                error = _relative_error(sum_f, sum_q, sum_u, sum_rr)
             if error <= tol:
                 break
             best, best_sweep, relaxation = _adapt_relaxation(error, sweeps, best, best_sweep,
@@ -1154,8 +1199,12 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
         elif acceleration == ACCELERATION_ANDERSON and sweeps < max_sweeps and \
                 sweeps % ANDERSON_STRIDE == 0:
             if _anderson_step(r_work, r_start, cohesion_work, mu_work, history, prev, gram,
-                              aa_state, quiet, move):
+                              aa_state, quiet, move, v_work, v_history, v_prev):
                 _scatter_all(point, rows, bodies, v_work, ia, ib, none, move)
+                unsynced += 1
+                if unsynced >= ANDERSON_RESYNC:
+                    _resync(point, rows, bodies, v_work, v_start, ia, ib, none, r_work)
+                    unsynced = 0
         if extrapolate and sweeps % DRIFT_STRIDE == 0 and sweeps + DRIFT_STRIDE <= max_sweeps:
             if _drift_step(r_work, cohesion_work, mu_work, snaps, drift_state, move):
                 _scatter_all(point, rows, bodies, v_work, ia, ib, none, move)
@@ -1167,6 +1216,11 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
                 quiet[:] = 0
                 direction[:] = 0.0
                 change_before = 0.0
+    if unsynced:
+        _resync(point, rows, bodies, v_work, v_start, ia, ib, none, r_work)
+        if norm_kind == NORM_NATURAL:
+            sum_f, sum_u, sum_rr = _rows_natural_map_sums(point, rows, v_work, ia, ib, r_work)
+            error = _relative_error(sum_f, sum_q, sum_u, sum_rr)
     v[:] = v_work[:n_b]
     r[permutation] = r_work
     if stats is not None:
@@ -1365,7 +1419,7 @@ def solve_nlgs_assembled(row_ptr, block_col, blocks, q, mu, r, tol, max_sweeps, 
                 continue
             was_open = r[c, 0] == 0.0
             u0, u1, u2 = _assembled_row_velocity(row_ptr, block_col, blocks, q, r, c)
-            d0, d1, d2 = _update_contact(local[c], 0, singular[c], c, u0, u1, u2, mu[c], 0.0, r,
+            d0, d1, d2 = _update_contact(local, 0, singular[c], c, u0, u1, u2, mu[c], 0.0, r,
                                          relaxation)
             updates += 1
             if was_open and r[c, 0] == 0.0:
@@ -1375,7 +1429,7 @@ def solve_nlgs_assembled(row_ptr, block_col, blocks, q, mu, r, tol, max_sweeps, 
             sum_dr += d0 * d0 + d1 * d1 + d2 * d2
             sum_r += r[c, 0] * r[c, 0] + r[c, 1] * r[c, 1] + r[c, 2] * r[c, 2]
             if norm_kind == NORM_MAXM:
-                _maxm_accumulate(local[c], 0, d0, d1, d2, r[c, 0], r[c, 1], r[c, 2], acc)
+                _maxm_accumulate(local, c, 0, d0, d1, d2, r[c, 0], r[c, 1], r[c, 2], acc)
         sweeps += 1
         if norm_kind != NORM_NATURAL:
             error = _change_error(norm_kind, sum_dr, sum_r, acc)

@@ -687,3 +687,19 @@ def test_predicted_check_interval_follows_the_rate_early_and_the_fixed_schedule_
     assert _predicted_interval(3, 20, 1e-3, 1e-2, 10, 1e-6) == 3
     assert _predicted_interval(0, 64, 1e-3, 1e-2, 54, 1e-6) == _check_interval(0, 64)
 
+
+
+def test_anderson_keeps_the_body_velocities_those_of_the_impulses():
+    """The Anderson moves update v from its own history (v - dV gamma) rather than by scattering
+    every contact's move (their rounding reached 3e-11 of |v| in this solve before v was
+    recomputed from r every ANDERSON_RESYNC moves and at the end): v = v_free + M^-1 H r to
+    rounding."""
+    problem, v = cube_column(10)
+    v_free = v.copy()
+    sweeps, error = run(problem, v, tol=1e-12, max_sweeps=100000, acceleration=2,
+                        check_every=1)
+    assert error <= 1e-12
+    assert sweeps > 500
+    H, inv_mass, _ = dense_delassus(problem, 10)
+    expected = v_free.ravel() + inv_mass @ H @ problem["r"].ravel()
+    assert np.abs(v.ravel() - expected).max() <= 1e-13 * np.abs(expected).max()
