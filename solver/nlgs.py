@@ -252,18 +252,20 @@ def _next_order(order, sweep, ordering):
 
 
 @jit(inline="always")
+def _w_block(table, c, base):
+    """The six entries w00 w01 w02 w11 w12 w22 of W_cc stored at table[c, base : base + 6]."""
+    return (table[c, base], table[c, base + 1], table[c, base + 2], table[c, base + 3],
+            table[c, base + 4], table[c, base + 5])
+
+
+@jit(inline="always")
 def _update_contact(table, base, singular_c, c, q0, q1, q2, mu_c, coh, r, relaxation):
     """Solve contact c's local problem u = W_cc r' + q' and store r; return dr (three floats).
 
     table[c, base : base + 12] : the six entries of W_cc then of its (pseudo-)inverse;
     (q0, q1, q2) : the current local velocity u_c, from which this contact's own part is removed.
     """
-    w00 = table[c, base]
-    w01 = table[c, base + 1]
-    w02 = table[c, base + 2]
-    w11 = table[c, base + 3]
-    w12 = table[c, base + 4]
-    w22 = table[c, base + 5]
+    w00, w01, w02, w11, w12, w22 = _w_block(table, c, base)
     o0 = r[c, 0] + coh
     o1 = r[c, 1]
     o2 = r[c, 2]
@@ -403,6 +405,22 @@ def _point_rows(body_a, body_b, Ha, Hb, blocks, singular, w, mu, cohesion):
 
 
 @jit(inline="always")
+def _point_relative_velocity(rows, c, v, a, b):
+    """(v_b + omega_b x l_b) - (v_a + omega_a x l_a) of a point row, world frame (three
+    floats)."""
+    la0 = rows[c, POINT_LEVER_A]
+    la1 = rows[c, POINT_LEVER_A + 1]
+    la2 = rows[c, POINT_LEVER_A + 2]
+    lb0 = rows[c, POINT_LEVER_B]
+    lb1 = rows[c, POINT_LEVER_B + 1]
+    lb2 = rows[c, POINT_LEVER_B + 2]
+    g0 = v[b, 0] + v[b, 4] * lb2 - v[b, 5] * lb1 - (v[a, 0] + v[a, 4] * la2 - v[a, 5] * la1)
+    g1 = v[b, 1] + v[b, 5] * lb0 - v[b, 3] * lb2 - (v[a, 1] + v[a, 5] * la0 - v[a, 3] * la2)
+    g2 = v[b, 2] + v[b, 3] * lb1 - v[b, 4] * lb0 - (v[a, 2] + v[a, 3] * la1 - v[a, 4] * la0)
+    return g0, g1, g2
+
+
+@jit(inline="always")
 def _row_velocity(point, rows, c, v, a, b):
     """u_c = H_c^T v + w_c from a row (three floats). Generic rows: a, b may be -1. Point rows:
     u = F^T ((v_b + omega_b x l_b) - (v_a + omega_a x l_a)) + w, a and b always valid rows of v
@@ -411,15 +429,7 @@ def _row_velocity(point, rows, c, v, a, b):
     u1 = rows[c, ROW_OFFSET + 1]
     u2 = rows[c, ROW_OFFSET + 2]
     if point:
-        la0 = rows[c, POINT_LEVER_A]
-        la1 = rows[c, POINT_LEVER_A + 1]
-        la2 = rows[c, POINT_LEVER_A + 2]
-        lb0 = rows[c, POINT_LEVER_B]
-        lb1 = rows[c, POINT_LEVER_B + 1]
-        lb2 = rows[c, POINT_LEVER_B + 2]
-        g0 = v[b, 0] + v[b, 4] * lb2 - v[b, 5] * lb1 - (v[a, 0] + v[a, 4] * la2 - v[a, 5] * la1)
-        g1 = v[b, 1] + v[b, 5] * lb0 - v[b, 3] * lb2 - (v[a, 1] + v[a, 5] * la0 - v[a, 3] * la2)
-        g2 = v[b, 2] + v[b, 3] * lb1 - v[b, 4] * lb0 - (v[a, 2] + v[a, 3] * la1 - v[a, 4] * la0)
+        g0, g1, g2 = _point_relative_velocity(rows, c, v, a, b)
         f = POINT_FRAME
         u0 += rows[c, f] * g0 + rows[c, f + 3] * g1 + rows[c, f + 6] * g2
         u1 += rows[c, f + 1] * g0 + rows[c, f + 4] * g1 + rows[c, f + 7] * g2
@@ -446,15 +456,7 @@ def _row_normal_velocity(point, rows, c, v, a, b):
     the same order, so the same bits): the take-off test of a contact without impulse."""
     u0 = rows[c, ROW_OFFSET]
     if point:
-        la0 = rows[c, POINT_LEVER_A]
-        la1 = rows[c, POINT_LEVER_A + 1]
-        la2 = rows[c, POINT_LEVER_A + 2]
-        lb0 = rows[c, POINT_LEVER_B]
-        lb1 = rows[c, POINT_LEVER_B + 1]
-        lb2 = rows[c, POINT_LEVER_B + 2]
-        g0 = v[b, 0] + v[b, 4] * lb2 - v[b, 5] * lb1 - (v[a, 0] + v[a, 4] * la2 - v[a, 5] * la1)
-        g1 = v[b, 1] + v[b, 5] * lb0 - v[b, 3] * lb2 - (v[a, 1] + v[a, 5] * la0 - v[a, 3] * la2)
-        g2 = v[b, 2] + v[b, 3] * lb1 - v[b, 4] * lb0 - (v[a, 2] + v[a, 3] * la1 - v[a, 4] * la0)
+        g0, g1, g2 = _point_relative_velocity(rows, c, v, a, b)
         f = POINT_FRAME
         u0 += rows[c, f] * g0 + rows[c, f + 3] * g1 + rows[c, f + 6] * g2
         return u0
@@ -551,12 +553,7 @@ def _maxm_accumulate(table, c, base, d0, d1, d2, r0, r1, r2, acc):
     impulse), DV = W_cc dr (its change in this sweep), over the contacts carrying an impulse."""
     if r0 == 0.0 and r1 == 0.0 and r2 == 0.0 and d0 == 0.0 and d1 == 0.0 and d2 == 0.0:
         return
-    w00 = table[c, base]
-    w01 = table[c, base + 1]
-    w02 = table[c, base + 2]
-    w11 = table[c, base + 3]
-    w12 = table[c, base + 4]
-    w22 = table[c, base + 5]
+    w00, w01, w02, w11, w12, w22 = _w_block(table, c, base)
     wr0 = w00 * r0 + w01 * r1 + w02 * r2
     wr1 = w01 * r0 + w11 * r1 + w12 * r2
     wr2 = w02 * r0 + w12 * r1 + w22 * r2
