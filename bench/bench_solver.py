@@ -137,7 +137,11 @@ def main(argv=None):
     nscd = {}
     for item in args.nscd:
         key, _, value = item.partition("=")
-        nscd[key] = tomllib.loads(f"v = {value}")["v"]
+        try:
+            nscd[key] = tomllib.loads(f"v = {value}")["v"]
+        except tomllib.TOMLDecodeError:
+            parser.error(f"--nscd {item}: {value!r} is not a TOML value (a string needs "
+                         f"quotes: {key}='\"{value}\"')")
     workdir = args.workdir or tempfile.mkdtemp(prefix="bench_solver_")
     os.makedirs(workdir, exist_ok=True)
     print(f"bench_solver: {time.strftime('%Y-%m-%d %H:%M:%S')}, samples in {workdir}")
