@@ -54,7 +54,9 @@ ANDERSON_MEMORY (``_anderson_step``), safeguarded by a restart whenever the swee
 on the bench (bench/bench_nlgs.py, ordering 4) it takes 2-7 times fewer sweeps than plain NLGS
 on the cube piles, the sheared sample and the FCLIB global problems (to 1e-4: the sample 206
 instead of 858, the 24x24x6 pile 1231 instead of 2696; Spheres-i099 29 sweeps to 1e-6 instead
-of 163), each sweep costing 1.1-1.4 times a plain one.
+of 163), each sweep costing 1.1-1.4 times a plain one (1.26 on the 8x8x8 pile, 1.41 on the
+24x24x6 one, since the body velocities follow their own history instead of a scatter of every
+contact's move).
 
 Drift extrapolation (``extrapolate``, both paths; ``_drift_step``): every DRIFT_STRIDE sweeps,
 a steady drift of r (the statuses admit no solution on a hyperstatic problem, and r creeps along
