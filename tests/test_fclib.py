@@ -338,9 +338,9 @@ def test_drift_extrapolation_solves_the_hyperstatic_problems_where_nsgs_crawls(n
 
 def test_predicted_early_checks_stop_as_checking_every_sweep_does_with_fewer_checks():
     """Spheres-i099 reaches 1e-4 in 17 sweeps (random order, Anderson): checking after every
-    sweep costs 17 checks;
-    the predicted schedule (``solver.nlgs._predicted_interval``) stops within two sweeps of it
-    with at most two thirds of the checks, on an answer that meets the tolerance."""
+    sweep costs 17 checks; the predicted schedule (``solver.nlgs._predicted_interval``) stops
+    within two sweeps of it with at most two thirds of the checks, on an answer that meets the
+    tolerance."""
     problem = read_problem(DATA / "Spheres-i099-356-679.hdf5")
     body = body_form(problem)
     W, q, mu = reference_local(DATA / "Spheres-i099-356-679.hdf5")

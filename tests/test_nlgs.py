@@ -688,7 +688,6 @@ def test_predicted_check_interval_follows_the_rate_early_and_the_fixed_schedule_
     assert _predicted_interval(0, 64, 1e-3, 1e-2, 54, 1e-6) == _check_interval(0, 64)
 
 
-
 def test_anderson_keeps_the_body_velocities_those_of_the_impulses():
     """The Anderson moves update v from its own history (v - dV gamma) rather than by scattering
     every contact's move (their rounding reached 3e-11 of |v| in this solve before v was
