@@ -3,7 +3,7 @@
     .venv/bin/python bench/bench_nlgs.py [--piles 5x5x5 8x8x8 24x24x6] [--no-fclib]
                                          [--sample-size 200e-6] [--warmup 300] [--workdir DIR]
                                          [--skip-siconos] [--max-sweeps 20000]
-                                         [--ordering 4] [--acceleration 2]
+                                         [--ordering 4] [--acceleration 2] [--fclib PART ...]
 
 (``--ordering 4 --acceleration 2``: the fastest matrix-free options, one random permutation
 and Anderson acceleration.)
@@ -25,10 +25,12 @@ rate of plain sweeps (every contact visited, no convergence test) of the point-c
 the generic rows and the assembled path.
 Times are CPU seconds of the solve only (the machine is shared: process time is what the
 solver itself used; our kernels are compiled beforehand; Siconos's time is taken around
-``fc3d_nsgs`` inside its process).
+``fc3d_nsgs`` inside its process). A solve under SHORT = 0.1 s is timed in batches of identical
+solves from prepared inputs, on both sides (``best_of``).
 """
 import argparse
 import json
+import math
 import os
 import subprocess
 import sys
@@ -53,7 +55,7 @@ UNSUPPORTED = {"test.hdf5", "Chute-ndof-768-nc-4-3.hdf5"}
 TOLERANCES = (1e-4, 1e-6)
 
 SICONOS_SCRIPT = r'''
-import json, sys, time, warnings
+import json, math, sys, time, warnings
 import numpy as np, scipy.sparse as sp
 import siconos.numerics as sn
 warnings.simplefilter("ignore")
@@ -66,18 +68,28 @@ problem = sn.FrictionContactProblem(3, W, data["q"], data["mu"])
 _, sbm = sn.SBM_from_csparse(3, problem.M.matrix2.csc)
 problem = sn.FrictionContactProblem(3, sn.NM_new_SBM(n, n, sbm), data["q"], data["mu"])
 out = []
-for tolerance in json.loads(sys.argv[2]):
-    seconds = float("inf")
-    for repeat in range(5):      # the best of 5 identical runs when one takes under 0.1 s
-        r = np.zeros(n); u = np.zeros(n)
+SHORT, REPEATS, MAX_BATCH = %(SHORT)r, %(REPEATS)d, %(MAX_BATCH)d
+
+
+def solve_batch(count, tolerance):
+    """count identical solves from zero between two clock readings (bench_nlgs's best_of)."""
+    inputs = []
+    for _ in range(count):
         options = sn.SolverOptions(sn.SICONOS_FRICTION_3D_NSGS)
         options.iparam[sn.SICONOS_IPARAM_MAX_ITER] = int(sys.argv[3])
         options.dparam[sn.SICONOS_DPARAM_TOL] = tolerance
-        start = time.process_time()
+        inputs.append((np.zeros(n), np.zeros(n), options))
+    start = time.process_time()
+    for r, u, options in inputs:
         info = sn.fc3d_nsgs(problem, r, u, options)
-        seconds = min(seconds, time.process_time() - start)
-        if seconds >= 0.1:
-            break
+    return time.process_time() - start, info, r, options
+
+
+for tolerance in json.loads(sys.argv[2]):
+    seconds, info, r, options = solve_batch(1, tolerance)
+    if seconds < SHORT:
+        count = min(MAX_BATCH, max(1, math.ceil(SHORT / max(seconds, 1e-9))))
+        seconds = min(solve_batch(count, tolerance)[0] for _ in range(REPEATS)) / count
     out.append(dict(tolerance=tolerance, info=int(info), seconds=seconds,
                     sweeps=int(options.iparam[sn.SICONOS_IPARAM_ITER_DONE]),
                     error=float(options.dparam[sn.SICONOS_DPARAM_RESIDU])))
@@ -240,19 +252,24 @@ def engine_problem(size, warmup, workdir):
 
 # ------------------------------------------------------------------------------ runs
 
-# a solve shorter than SHORT CPU s is timed as the best of REPEATS identical runs (ours and
-# Siconos's alike): a single millisecond timing is mostly noise on these machines
+# a solve shorter than SHORT CPU s is timed in batches (ours and Siconos's alike): enough
+# identical solves from prepared inputs to fill SHORT between two clock readings, the time per
+# solve the least of REPEATS batches (a single solve of a few microseconds is mostly the
+# clock's own cost and noise on these machines)
 SHORT = 0.1
 REPEATS = 5
+MAX_BATCH = 20000
 
 
-def best_of(solve_once):
-    """(CPU seconds, result) of ``solve_once()`` -> (seconds of the solver call alone, result):
-    one run, or the least time of REPEATS if short."""
-    seconds, result = solve_once()
+def best_of(solve_batch):
+    """(CPU seconds of one solver call, result) from ``solve_batch(count)``, which makes
+    ``count`` identical solves between two clock readings and returns (seconds for all of
+    them, the result of one): one solve, or if it takes under SHORT the least time per solve of
+    REPEATS batches filling SHORT."""
+    seconds, result = solve_batch(1)
     if seconds < SHORT:
-        for _ in range(REPEATS - 1):
-            seconds = min(seconds, solve_once()[0])
+        count = min(MAX_BATCH, max(1, math.ceil(SHORT / max(seconds, 1e-9))))
+        seconds = min(solve_batch(count)[0] for _ in range(REPEATS)) / count
     return seconds, result
 
 
@@ -266,17 +283,17 @@ def run_ours_matrix_free(body, tolerance, max_sweeps, cohesion=None, **options):
                 options.get("point_form", True))
     extrapolate = options.get("extrapolate", False)
 
-    def solve_once():
-        r = np.zeros((n_c, 3))
-        v = body.v_free.copy()
-        stats = np.zeros(2, dtype=np.int64)
+    def solve_batch(count):
+        inputs = [(np.zeros((n_c, 3)), body.v_free.copy(), np.zeros(2, dtype=np.int64))
+                  for _ in range(count)]
         start = time.process_time()
-        sweeps, _ = solve_nlgs(body.body_a, body.body_b, body.Ha, body.Hb, body.inv_mass, v,
-                               body.w, body.mu, cohesion, r, tolerance, max_sweeps, *settings,
-                               stats, extrapolate)
+        for r, v, stats in inputs:
+            sweeps, _ = solve_nlgs(body.body_a, body.body_b, body.Ha, body.Hb, body.inv_mass,
+                                   v, body.w, body.mu, cohesion, r, tolerance, max_sweeps,
+                                   *settings, stats, extrapolate)
         return time.process_time() - start, (sweeps, stats, r)
 
-    seconds, (sweeps, stats, r) = best_of(solve_once)
+    seconds, (sweeps, stats, r) = best_of(solve_batch)
     r[:, 0] += cohesion
     return seconds, int(sweeps), int(stats[0]), r
 
@@ -288,15 +305,17 @@ def run_ours_assembled(blocked, local, tolerance, max_sweeps, **options):
                 options.get("check_every", 0), 0, options.get("skip_open", True))
     extrapolate = options.get("extrapolate", False)
 
-    def solve_once():
-        r = np.zeros((local.mu.size, 3))
-        stats = np.zeros(2, dtype=np.int64)
+    def solve_batch(count):
+        inputs = [(np.zeros((local.mu.size, 3)), np.zeros(2, dtype=np.int64))
+                  for _ in range(count)]
         start = time.process_time()
-        sweeps, _ = solve_nlgs_assembled(row_ptr, block_col, blocks, q, local.mu, r, tolerance,
-                                         max_sweeps, *settings, stats, extrapolate)
+        for r, stats in inputs:
+            sweeps, _ = solve_nlgs_assembled(row_ptr, block_col, blocks, q, local.mu, r,
+                                             tolerance, max_sweeps, *settings, stats,
+                                             extrapolate)
         return time.process_time() - start, (sweeps, stats, r)
 
-    seconds, (sweeps, stats, r) = best_of(solve_once)
+    seconds, (sweeps, stats, r) = best_of(solve_batch)
     return seconds, int(sweeps), int(stats[0]), r
 
 
@@ -307,7 +326,8 @@ def run_siconos(local, max_sweeps, workdir, tolerances=TOLERANCES):
     np.savez(data_path, row=coo.row.astype(np.int64), col=coo.col.astype(np.int64),
              data=coo.data, n=local.W.shape[0], q=local.q.ravel(), mu=local.mu)
     script = os.path.join(workdir, "siconos_nsgs.py")
-    Path(script).write_text(SICONOS_SCRIPT)
+    Path(script).write_text(SICONOS_SCRIPT % dict(SHORT=SHORT, REPEATS=REPEATS,
+                                                  MAX_BATCH=MAX_BATCH))
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
     env["PATH"] = "/usr/bin:/bin"
     prefix = os.path.join(workdir, "siconos_r")
@@ -427,6 +447,8 @@ def main(argv=None):
                         help="cap for problems of more than 20k contacts (default 5000)")
     parser.add_argument("--skip-siconos", action="store_true")
     parser.add_argument("--no-fclib", action="store_true")
+    parser.add_argument("--fclib", nargs="+", default=None, metavar="PART",
+                        help="only the FCLIB problems whose file name contains one of these")
     parser.add_argument("--relaxation", type=float, default=1.0)
     parser.add_argument("--ordering", type=int, default=0)
     parser.add_argument("--check-every", type=int, default=0)
@@ -464,7 +486,8 @@ def main(argv=None):
     if not args.no_fclib:
         for path in sorted(DATA.iterdir()):
             if path.name in UNSUPPORTED or path.name == "README.md" or \
-                    (args.skip_stalling and path.name in STALLING):
+                    (args.skip_stalling and path.name in STALLING) or \
+                    (args.fclib and not any(part in path.name for part in args.fclib)):
                 continue
             problems.append((path.name, lambda path=path: read_problem(path)))
     for pile in args.piles:

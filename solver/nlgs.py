@@ -748,19 +748,37 @@ def _anderson_step(r, r_start, cohesion_of, mu_of, history, prev, gram, state, q
                 history[c, j, k] = 0.0
                 history[c, m + j, k] = 0.0
             continue
-        for k in range(3):
-            g = r[c, k]
-            f = g - r_start[c, k]
-            nf2 += f * f
-            df = f - prev[c, 0, k]
-            history[c, j, k] = df
-            history[c, m + j, k] = g - prev[c, 1, k]
-            prev[c, 0, k] = f
-            prev[c, 1, k] = g
-            for i in range(count):
-                h = history[c, cols[i], k]
-                dots[i] += df * h
-                b[i] += h * f
+        g0 = r[c, 0]
+        g1 = r[c, 1]
+        g2 = r[c, 2]
+        f0 = g0 - r_start[c, 0]
+        f1 = g1 - r_start[c, 1]
+        f2 = g2 - r_start[c, 2]
+        nf2 += f0 * f0 + f1 * f1 + f2 * f2
+        df0 = f0 - prev[c, 0, 0]
+        df1 = f1 - prev[c, 0, 1]
+        df2 = f2 - prev[c, 0, 2]
+        history[c, j, 0] = df0
+        history[c, j, 1] = df1
+        history[c, j, 2] = df2
+        history[c, m + j, 0] = g0 - prev[c, 1, 0]
+        history[c, m + j, 1] = g1 - prev[c, 1, 1]
+        history[c, m + j, 2] = g2 - prev[c, 1, 2]
+        prev[c, 0, 0] = f0
+        prev[c, 0, 1] = f1
+        prev[c, 0, 2] = f2
+        prev[c, 1, 0] = g0
+        prev[c, 1, 1] = g1
+        prev[c, 1, 2] = g2
+        # the contact's three terms summed first: one update of each accumulator a contact
+        # (its chain through memory, not the arithmetic, bounds the pass)
+        for i in range(count):
+            col = cols[i]
+            h0 = history[c, col, 0]
+            h1 = history[c, col, 1]
+            h2 = history[c, col, 2]
+            dots[i] += df0 * h0 + df1 * h1 + df2 * h2
+            b[i] += h0 * f0 + h1 * f1 + h2 * f2
     restart = seen and nf2 > state[2]
     state[2] = nf2
     state[3] = 1.0
@@ -1007,6 +1025,7 @@ def _check_interval(check_every, sweeps):
 PREDICT_SHARE = 0.8
 PREDICT_REACH = 4.0
 PREDICT_UNTIL = 64
+PREDICT_SPLIT = 8
 
 
 @jit
@@ -1020,13 +1039,20 @@ def _predicted_interval(check_every, sweeps, error, last_error, last_sweeps, tol
     of 17); later the fixed schedule's checks cost under 4% and their times steer the adaptive
     relaxation (``_adapt_relaxation``), which a longer reach would move (spheres-in-a-box's
     median sweeps to 1e-6 over eight orderings: 4,149 fixed, 5,201 predicted throughout,
-    4,147 predicted in the first 64 sweeps). Matrix-free path only."""
+    4,147 predicted in the first 64 sweeps). After them the prediction only shortens the
+    interval that would carry the error past the tolerance: the check comes one sweep after
+    the predicted crossing (not sooner than 1/PREDICT_SPLIT of the fixed interval) instead of
+    up to 1/16 of the sweeps done later. Matrix-free path only."""
     base = _check_interval(check_every, sweeps)
-    if check_every > 0 or sweeps >= PREDICT_UNTIL or not last_error > error > tol or \
-            sweeps <= last_sweeps:
+    if check_every > 0 or not last_error > error > tol or sweeps <= last_sweeps:
         return base
     rate = math.log(error / last_error) / (sweeps - last_sweeps)
     needed = math.log(tol / error) / rate
+    if sweeps >= PREDICT_UNTIL:
+        # a rate that keeps slowing costs a few checks of half a sweep each
+        if needed < base:
+            return max(base // PREDICT_SPLIT, int(needed) + 1, 1)
+        return base
     if needed > PREDICT_REACH * sweeps:
         # a plateau, or the tolerance far off: the fixed schedule
         return base
@@ -1399,13 +1425,16 @@ def solve_nlgs_assembled(row_ptr, block_col, blocks, q, mu, r, tol, max_sweeps, 
     reference_sweep = 0
     first_relaxation = relaxation
     recoveries = 0
-    r_best = r.copy()
-    r_segment = r.copy()
-    residual = np.zeros(n_c)
-    snaps = np.zeros((2 if extrapolate else 0, n_c, 3))
-    drift_state = np.zeros(1)
-    move = np.zeros((n_c if extrapolate else 0, 3))
-    no_cohesion = np.zeros(n_c if extrapolate else 0)
+    # allocated when first needed (a small problem solved in a sweep or two is mostly this
+    # function's fixed cost)
+    unset = np.empty((0, 3))
+    r_best = unset
+    r_segment = unset
+    move = unset
+    residual = np.empty(0)
+    no_cohesion = residual
+    drift_state = residual
+    snaps = np.empty((0, n_c, 3))
     jumps = 0
     while sweeps < max_sweeps:
         _next_order(order, sweeps, ordering)
@@ -1441,6 +1470,10 @@ def solve_nlgs_assembled(row_ptr, block_col, blocks, q, mu, r, tol, max_sweeps, 
             checks += 1
             if error <= tol:
                 break
+            if r_best.shape[0] != n_c:
+                r_best = np.empty((n_c, 3))
+                r_segment = np.empty((n_c, 3))
+                residual = np.zeros(n_c)
             if error < lowest:
                 lowest = error
                 r_best[:] = r
@@ -1467,6 +1500,11 @@ def solve_nlgs_assembled(row_ptr, block_col, blocks, q, mu, r, tol, max_sweeps, 
                                                                  best_sweep, relaxation)
             next_check = sweeps + _check_interval(check_every, sweeps)
         if extrapolate and sweeps % DRIFT_STRIDE == 0 and sweeps + DRIFT_STRIDE <= max_sweeps:
+            if snaps.shape[0] == 0:
+                snaps = np.zeros((2, n_c, 3))
+                move = np.zeros((n_c, 3))
+                no_cohesion = np.zeros(n_c)
+                drift_state = np.zeros(1)
             if _drift_step(r, no_cohesion, mu, snaps, drift_state, move):
                 jumps += 1
                 idle[:] = 0
