@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from solver.local import solve_local_coulomb, symmetric_inverse
-from solver.nlgs import (DRIFT_OVERSHOOT, DRIFT_STRIDE, _check_interval, _cone_exit, _drift_step,
-                         _point_rows, _predicted_interval, _rigid_bodies, natural_map_error,
-                         solve_nlgs, solve_nlgs_assembled)
+from solver.nlgs import (DRIFT_OVERSHOOT, DRIFT_STRIDE, PREDICT_UNTIL, _check_interval, _cone_exit,
+                         _drift_step, _point_rows, _predicted_interval, _rigid_bodies,
+                         natural_map_error, solve_nlgs, solve_nlgs_assembled)
 
 GRAVITY = 9.81
 STEP = 1e-3
@@ -454,6 +454,22 @@ def test_anderson_acceleration_takes_fewer_sweeps_on_a_column_of_cubes():
         assert floor == pytest.approx(10 * GRAVITY * STEP, rel=1e-5)
         counts[acceleration] = sweeps
     assert counts[2] < 0.5 * counts[0], counts
+
+
+@pytest.mark.parametrize("tol", [1e-6, 1e-10])
+def test_the_last_check_of_a_long_solve_comes_at_the_predicted_crossing(tol):
+    """Plain NLGS on a column of five cubes converges at a steady rate (890 sweeps to 1e-6,
+    2,133 to 1e-10): the adaptive schedule (``solver.nlgs._predicted_interval``) stops where
+    checking after every sweep does, not up to 1/16 of the sweeps later (911 and 2,249 when
+    every late check kept the fixed interval)."""
+    stops = {}
+    for check_every in (1, 0):
+        problem, v = cube_column(5)
+        sweeps, error = run(problem, v, tol=tol, max_sweeps=100000, check_every=check_every)
+        assert error <= tol
+        stops[check_every] = sweeps
+    assert stops[1] > 10 * PREDICT_UNTIL  # far past the early predictions
+    assert stops[0] == stops[1], stops
 
 # ------------------------------------------------------------------ point-contact rows, 'Maxm'
 
