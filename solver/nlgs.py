@@ -771,7 +771,8 @@ def _anderson_step(r, r_start, cohesion_of, mu_of, history, prev, gram, state, q
         prev[c, 1, 1] = g1
         prev[c, 1, 2] = g2
         # the contact's three terms summed first: one update of each accumulator a contact
-        # (its chain through memory, not the arithmetic, bounds the pass)
+        # instead of three (a call on 40k contacts with its arrays in cache: 2.7 -> 2.0 ms;
+        # inside a solve, where the passes wait on memory, within noise: 8x8x8 and 24x24x6)
         for i in range(count):
             col = cols[i]
             h0 = history[c, col, 0]

@@ -471,6 +471,7 @@ def test_the_last_check_of_a_long_solve_comes_at_the_predicted_crossing(tol):
     assert stops[1] > 10 * PREDICT_UNTIL  # far past the early predictions
     assert stops[0] == stops[1], stops
 
+
 # ------------------------------------------------------------------ point-contact rows, 'Maxm'
 
 def rigid_point_problem(seed, n_body=7, n_contact=18):
