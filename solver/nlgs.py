@@ -31,7 +31,7 @@ over the N contacts carrying an impulse, converged when MaxmDV = max |DV_c| / sq
 |WR_c|^2), MaxmDVR = max |DV_c| |r_c| / mean (WR_c . r_c) and |MeanDVoR| = |sum DV_c . r_c| /
 sum WR_c . r_c are all below tol; the error returned is the largest of the three). 'quad' and
 'maxm' cost nothing but the sweep's own running sums. With norm_kind 1 a stalling error lowers
-the relaxation (``_adapt_relaxation``).
+the relaxation of plain sweeps (``_adapt_relaxation``).
 
 Memory layout: everything one contact update reads is one contiguous row of float64 (a header
 of w, mu, cohesion, W_cc and its inverse, computed once per solve, then H). When every contact
@@ -995,6 +995,11 @@ def _adapt_relaxation(error, sweeps, best, best_sweep, relaxation):
     max(STALL_SWEEPS, half the sweeps done), omega <- STALL_FACTOR omega (not below
     MIN_RELAXATION). Plain NSGS cycles on some hard problems (FCLIB's OneObject-i100000) where
     a damped sweep converges; a slow but steady convergence (a tall pile) never triggers it.
+    Not called by the matrix-free path under Anderson acceleration: there the long plateaus of
+    the error at 1e-6 (contact statuses churning) end sooner at omega = 1 (bench sweeps, ordering
+    4: the 24x24x6 pile, seeds 0 and 2, 65,278 -> 43,449 and 67,876 -> 56,106; spheres-in-a-box,
+    every one of eight seeds fewer, median 4,240 -> 3,266; the problems it never fired on
+    unchanged), and a changed omega leaves Anderson extrapolating differences of another map.
     Returns (best, best_sweep, relaxation)."""
     if error < 0.5 * best:
         return error, sweeps, relaxation
@@ -1213,8 +1218,11 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
                 error = _relative_error(sum_f, sum_q, sum_u, sum_rr)
             if error <= tol:
                 break
-            best, best_sweep, relaxation = _adapt_relaxation(error, sweeps, best, best_sweep,
-                                                             relaxation)
+            if acceleration != ACCELERATION_ANDERSON:
+                # with Anderson the relaxation stays: a new omega is a new sweep map, whose
+                # iterates the stored differences no longer describe (``_adapt_relaxation``)
+                best, best_sweep, relaxation = _adapt_relaxation(error, sweeps, best,
+                                                                 best_sweep, relaxation)
             next_check = sweeps + _predicted_interval(check_every, sweeps, error, last_error,
                                                       last_check, tol)
             last_error = error

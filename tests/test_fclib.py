@@ -358,3 +358,24 @@ def test_predicted_early_checks_stop_as_checking_every_sweep_does_with_fewer_che
     assert every_checks == every
     assert every <= predicted <= every + 2, runs
     assert predicted_checks <= 2 * every // 3, runs
+
+
+def test_anderson_keeps_the_relaxation_where_the_error_stalls():
+    """spheres-in-a-box to 1e-6, matrix-free, Anderson and drift extrapolation, eight random
+    orderings: the error stalls for longer than half the sweeps done on most of them, which
+    lowers the relaxation of plain sweeps (``solver.nlgs._adapt_relaxation``); under Anderson
+    it stays at 1 and every ordering takes fewer sweeps (24,456 in all when written, 36,599 when
+    the relaxation was lowered there too). Error by numpy."""
+    name = "spheres-in-a-box-98-i10000-256-10.hdf5"
+    body = body_form(read_problem(DATA / name))
+    W, q, mu = reference_local(DATA / name)
+    total = 0
+    for seed in range(8):
+        r = np.zeros((mu.size, 3))
+        v = body.v_free.copy()
+        sweeps, error = solve_nlgs(body.body_a, body.body_b, body.Ha, body.Hb, body.inv_mass, v,
+                                   body.w, body.mu, np.zeros(mu.size), r, 1e-6, 20000, 1.0, 1, 4,
+                                   0, seed, True, 2, True, None, True)
+        assert contract_error_numpy(W, q, mu, r) <= 1e-6
+        total += int(sweeps)
+    assert total <= 30000, total
