@@ -61,7 +61,7 @@ contact's move).
 Drift extrapolation (``extrapolate``, both paths; ``_drift_step``): every DRIFT_STRIDE sweeps,
 a steady drift of r (the statuses admit no solution on a hyperstatic problem, and r creeps along
 a null direction of W) is jumped to the next contact-status change: FCLIB's spheres-in-a-box to
-1e-6 in a median 4,149 sweeps over eight orderings instead of 134,313 (bench/bench_drift.py).
+1e-6 in a median 3,266 sweeps over eight orderings instead of 23,984 (bench/bench_drift.py).
 
 The assembled path (``solve_nlgs_assembled``) runs the same local solver on a local problem
 ``u = W r + q`` given as 3x3 blocks in block-compressed rows (FCLIB local problems, or a global
@@ -995,11 +995,12 @@ def _adapt_relaxation(error, sweeps, best, best_sweep, relaxation):
     max(STALL_SWEEPS, half the sweeps done), omega <- STALL_FACTOR omega (not below
     MIN_RELAXATION). Plain NSGS cycles on some hard problems (FCLIB's OneObject-i100000) where
     a damped sweep converges; a slow but steady convergence (a tall pile) never triggers it.
-    Not called by the matrix-free path under Anderson acceleration: there the long plateaus of
-    the error at 1e-6 (contact statuses churning) end sooner at omega = 1 (bench sweeps, ordering
-    4: the 24x24x6 pile, seeds 0 and 2, 65,278 -> 43,449 and 67,876 -> 56,106; spheres-in-a-box,
-    every one of eight seeds fewer, median 4,240 -> 3,266; the problems it never fired on
-    unchanged), and a changed omega leaves Anderson extrapolating differences of another map.
+    Not called by the matrix-free path under Anderson acceleration, whose stored differences
+    would then span two sweep maps: there the long plateaus of the error at 1e-6 (statuses
+    churning) mostly end sooner at omega = 1 (sweeps with drift extrapolation, ordering 4,
+    seeds 0, 1, 2: the 24x24x6 pile 65,278 / 26,010 / 67,876 -> 43,449 / 26,010 / 56,106, the
+    8x8x8 pile 68,792 / 86,549 / 59,973 -> 75,001 / 71,037 / 59,973; spheres-in-a-box fewer on
+    each of eight seeds, median 4,240 -> 3,266; the solves it never fired on unchanged).
     Returns (best, best_sweep, relaxation)."""
     if error < 0.5 * best:
         return error, sweeps, relaxation
