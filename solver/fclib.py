@@ -67,7 +67,7 @@ class GlobalProblem:
 
 @dataclass
 class BodyForm:
-    """A global problem with block-diagonal M as the engine sees it (NLGS_INTERFACE.md)."""
+    """A global problem with block-diagonal M as the engine sees it (``solver.nlgs.solve_nlgs``)."""
     body_a: np.ndarray
     body_b: np.ndarray
     Ha: np.ndarray

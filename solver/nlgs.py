@@ -376,7 +376,7 @@ def _lever_arm(F, G, sign, rows, c, offset):
 @jit
 def _point_rows(body_a, body_b, Ha, Hb, blocks, singular, w, mu, cohesion):
     """(n_c, POINT_WIDTH) float64 rows of the point layout and True when every contact is a
-    point contact: Hb = [F; skew(l_b) F], Ha = -[F; skew(l_a) F] (the NLGS_INTERFACE point
+    point contact: Hb = [F; skew(l_b) F], Ha = -[F; skew(l_a) F] (as solver.step builds a point
     contact) with F orthonormal; (empty, False) at the first contact that is not."""
     n_c = Ha.shape[0]
     rows = np.zeros((n_c, POINT_WIDTH))
@@ -1083,7 +1083,7 @@ def _change_error(norm_kind, sum_dr, sum_r, acc):
 def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max_sweeps,
                relaxation, norm_kind, ordering=0, check_every=0, seed=0, skip_open=True,
                acceleration=0, point_form=True, stats=None, extrapolate=False):
-    """Matrix-free NLGS through body velocities (see module docstring and NLGS_INTERFACE.md).
+    """Matrix-free NLGS through body velocities (see the module docstring).
 
     body_a, body_b : (n_c,) int64, body index or -1 (no body).
     Ha, Hb : (n_c, 6, 3) float64, generalised impulse per unit local impulse, on a / on b.
