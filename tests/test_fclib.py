@@ -362,10 +362,11 @@ def test_predicted_early_checks_stop_as_checking_every_sweep_does_with_fewer_che
 
 def test_anderson_keeps_the_relaxation_where_the_error_stalls():
     """spheres-in-a-box to 1e-6, matrix-free, Anderson and drift extrapolation, eight random
-    orderings: the error stalls for longer than half the sweeps done on most of them, which
-    lowers the relaxation of plain sweeps (``solver.nlgs._adapt_relaxation``); under Anderson
-    it stays at 1 and every ordering takes fewer sweeps (24,456 in all when written, 36,599 when
-    the relaxation was lowered there too). Error by numpy."""
+    orderings: on each of them the best error fails at some check to halve within max(500, half
+    the sweeps done), the stall that lowers the relaxation of plain sweeps
+    (``solver.nlgs._adapt_relaxation``); under Anderson it stays at 1 and every ordering takes
+    fewer sweeps (24,456 in all when written, 36,599 when the relaxation was lowered there
+    too). Error by numpy."""
     name = "spheres-in-a-box-98-i10000-256-10.hdf5"
     body = body_form(read_problem(DATA / name))
     W, q, mu = reference_local(DATA / name)
