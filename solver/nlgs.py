@@ -998,8 +998,9 @@ def _adapt_relaxation(error, sweeps, best, best_sweep, relaxation):
     Not called by the matrix-free path under Anderson acceleration, whose stored differences
     would then span two sweep maps: there the long plateaus of the error at 1e-6 mostly end
     sooner at omega = 1 (sweeps with drift extrapolation, ordering 4, seeds 0, 1, 2: the
-    24x24x6 pile 65,278 / 26,010 / 67,876 -> 43,449 / 26,010 / 56,106, the 8x8x8 pile 68,792 / 86,549 / 59,973 -> 75,001 / 71,037 / 59,973; spheres-in-a-box fewer on
-    each of eight seeds, median 4,240 -> 3,266; the solves it never fired on unchanged).
+    24x24x6 pile 65,278 / 26,010 / 67,876 -> 43,449 / 26,010 / 56,106, the 8x8x8 pile
+    68,792 / 86,549 / 59,973 -> 75,001 / 71,037 / 59,973; spheres-in-a-box fewer on each of
+    eight seeds, median 4,240 -> 3,266; the solves it never fired on unchanged).
     Returns (best, best_sweep, relaxation)."""
     if error < 0.5 * best:
         return error, sweeps, relaxation
