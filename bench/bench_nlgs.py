@@ -379,9 +379,8 @@ def has_point_form(body):
     bodies, rigid = _rigid_bodies(body.inv_mass)
     if not rigid:
         return False
-    n_c = body.mu.size
-    return _point_rows(body.body_a, body.body_b, body.Ha, body.Hb, np.zeros((n_c, 12)),
-                       np.zeros(n_c, dtype=np.bool_), body.w, body.mu, np.zeros(n_c))[1]
+    return _point_rows(body.body_a, body.body_b, body.Ha, body.Hb, bodies, body.w, body.mu,
+                       np.zeros(body.mu.size))[1]
 
 
 def _rate(value):

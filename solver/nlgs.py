@@ -39,7 +39,11 @@ is a point contact between rigid bodies (H = [F; skew(l) F], the inverse mass wi
 translational block and no coupling) the row holds the frame and the two lever arms instead of
 H and M^-1 H of both sides (33 instead of 90 float64: large problems are limited by memory
 traffic); any other problem (FCLIB global problems with general blocks) runs the generic rows.
-Both give the same iterates up to rounding.
+Both give the same iterates up to rounding. The point rows are built in one pass from H and the
+bodies (W_cc = F^T (K_a + K_b) F with each body's mobility K at its lever arm), without the
+M^-1 H of the generic rows: 5.7 ms per solve instead of 12.5-26 ms on the sheared
+2,000-grain sample (33,899 contacts; the upper figure when the 22 MB the old set-up allocated
+came back from the system with a page fault per 4 KB), about 5 sweeps' worth instead of 12-25.
 
 Ordering (``ordering``): 0 = forward every sweep, 1 = forward then backward (symmetric GS),
 2 = a fresh random permutation every sweep (Siconos's NSGS shuffle), seeded by ``seed``,
@@ -94,22 +98,22 @@ def _generalised_inverse_mass_times_h(body, H, inv_mass):
 
 
 @jit
-def _store_local_block(out, c, w00, w01, w02, w11, w12, w22):
-    """out[c, :6] = the six entries of W_cc, out[c, 6:12] = its (pseudo-)inverse; returns the
-    singular flag."""
+def _store_local_block(out, c, base, w00, w01, w02, w11, w12, w22):
+    """out[c, base : base + 6] = the six entries of W_cc, out[c, base + 6 : base + 12] = its
+    (pseudo-)inverse; returns the singular flag."""
     p00, p01, p02, p11, p12, p22, singular = symmetric_inverse(w00, w01, w02, w11, w12, w22)
-    out[c, 0] = w00
-    out[c, 1] = w01
-    out[c, 2] = w02
-    out[c, 3] = w11
-    out[c, 4] = w12
-    out[c, 5] = w22
-    out[c, 6] = p00
-    out[c, 7] = p01
-    out[c, 8] = p02
-    out[c, 9] = p11
-    out[c, 10] = p12
-    out[c, 11] = p22
+    out[c, base] = w00
+    out[c, base + 1] = w01
+    out[c, base + 2] = w02
+    out[c, base + 3] = w11
+    out[c, base + 4] = w12
+    out[c, base + 5] = w22
+    out[c, base + 6] = p00
+    out[c, base + 7] = p01
+    out[c, base + 8] = p02
+    out[c, base + 9] = p11
+    out[c, base + 10] = p12
+    out[c, base + 11] = p22
     return singular
 
 
@@ -142,7 +146,7 @@ def _delassus_blocks(body_a, body_b, Ha, Hb, MHa, MHb):
         w11 = W[1, 1]
         w12 = 0.5 * (W[1, 2] + W[2, 1])
         w22 = W[2, 2]
-        singular[c] = _store_local_block(blocks, c, w00, w01, w02, w11, w12, w22)
+        singular[c] = _store_local_block(blocks, c, 0, w00, w01, w02, w11, w12, w22)
     return blocks, singular
 
 
@@ -347,15 +351,13 @@ def _rigid_bodies(inv_mass):
     return bodies, True
 
 
-@jit
-def _lever_arm(F, G, sign, rows, c, offset):
-    """Lever arm l with sign * G = skew(l) F (F orthonormal) into rows[c, offset:offset + 3];
-    False when G is not of that form to POINT_FORM_TOLERANCE."""
-    S = np.zeros((3, 3))
+@jit(inline="always")
+def _lever_arm(F, G, sign, S):
+    """(True, l0, l1, l2): the lever arm l with sign * G = skew(l) F (F orthonormal); (False,
+    0, 0, 0) when G is not of that form to POINT_FORM_TOLERANCE. S: 3x3 scratch."""
     for i in range(3):
         for j in range(3):
-            for k in range(3):
-                S[i, j] += sign * G[i, k] * F[j, k]
+            S[i, j] = sign * (G[i, 0] * F[j, 0] + G[i, 1] * F[j, 1] + G[i, 2] * F[j, 2])
     l0 = 0.5 * (S[2, 1] - S[1, 2])
     l1 = 0.5 * (S[0, 2] - S[2, 0])
     l2 = 0.5 * (S[1, 0] - S[0, 1])
@@ -366,23 +368,54 @@ def _lever_arm(F, G, sign, rows, c, offset):
         e1 = l2 * F[0, k] - l0 * F[2, k] - sign * G[1, k]
         e2 = l0 * F[1, k] - l1 * F[0, k] - sign * G[2, k]
         if max(abs(e0), abs(e1), abs(e2)) > POINT_FORM_TOLERANCE * scale:
-            return False
-    rows[c, offset] = l0
-    rows[c, offset + 1] = l1
-    rows[c, offset + 2] = l2
-    return True
+            return False, 0.0, 0.0, 0.0
+    return True, l0, l1, l2
+
+
+@jit(inline="always")
+def _add_point_mobility(bodies, body, l0, l1, l2, translation, K, T):
+    """K += the world-frame mobility of a rigid body at lever arm l: diag(m^-1) (if
+    ``translation``) + skew(l)^T I^-1 skew(l), the velocity of the point per unit impulse
+    there (BODY_WIDTH layout). T: 3x3 scratch."""
+    # T = I^-1 skew(l), skew(l) = [[0, -l2, l1], [l2, 0, -l0], [-l1, l0, 0]]
+    for i in range(3):
+        g0 = bodies[body, 3 + 3 * i]
+        g1 = bodies[body, 4 + 3 * i]
+        g2 = bodies[body, 5 + 3 * i]
+        T[i, 0] = g1 * l2 - g2 * l1
+        T[i, 1] = g2 * l0 - g0 * l2
+        T[i, 2] = g0 * l1 - g1 * l0
+    # K += skew(l)^T T: row i of skew(l)^T is column i of skew(l)
+    for j in range(3):
+        K[0, j] += l2 * T[1, j] - l1 * T[2, j]
+        K[1, j] += l0 * T[2, j] - l2 * T[0, j]
+        K[2, j] += l1 * T[0, j] - l0 * T[1, j]
+    if translation:
+        for i in range(3):
+            K[i, i] += bodies[body, i]
 
 
 @jit
-def _point_rows(body_a, body_b, Ha, Hb, blocks, singular, w, mu, cohesion):
+def _point_rows(body_a, body_b, Ha, Hb, bodies, w, mu, cohesion):
     """(n_c, POINT_WIDTH) float64 rows of the point layout and True when every contact is a
     point contact: Hb = [F; skew(l_b) F], Ha = -[F; skew(l_a) F] (as solver.step builds a point
-    contact) with F orthonormal; (empty, False) at the first contact that is not."""
+    contact) with F orthonormal; (empty, False) at the first contact that is not.
+
+    W_cc = F^T (K_a + K_b) F is formed from the frame, the lever arms and the rigid bodies
+    (``_rigid_bodies``), in one pass without M^-1 H; it equals H_c^T M^-1 H_c to rounding."""
     n_c = Ha.shape[0]
-    rows = np.zeros((n_c, POINT_WIDTH))
-    F = np.zeros((3, 3))
+    rows = np.empty((n_c, POINT_WIDTH))
+    F = np.empty((3, 3))
+    S = np.empty((3, 3))
+    K = np.empty((3, 3))
+    KF = np.empty((3, 3))
     for c in range(n_c):
-        _fill_header(rows, c, blocks, singular, w, mu, cohesion)
+        for k in range(3):
+            rows[c, ROW_OFFSET + k] = w[c, k]
+        rows[c, ROW_MU] = mu[c]
+        rows[c, ROW_COHESION] = cohesion[c]
+        for k in range(6):
+            rows[c, POINT_LEVER_A + k] = 0.0
         a = body_a[c]
         b = body_b[c]
         if b >= 0:
@@ -390,19 +423,55 @@ def _point_rows(body_a, body_b, Ha, Hb, blocks, singular, w, mu, cohesion):
         elif a >= 0:
             F[:, :] = -Ha[c, :3, :]
         else:
-            continue
+            F[:, :] = 0.0
         for i in range(3):
             for j in range(3):
-                dot = F[0, i] * F[0, j] + F[1, i] * F[1, j] + F[2, i] * F[2, j]
-                if abs(dot - (1.0 if i == j else 0.0)) > POINT_FORM_TOLERANCE:
-                    return np.zeros((0, POINT_WIDTH)), False
+                if a >= 0 or b >= 0:
+                    dot = F[0, i] * F[0, j] + F[1, i] * F[1, j] + F[2, i] * F[2, j]
+                    if abs(dot - (1.0 if i == j else 0.0)) > POINT_FORM_TOLERANCE:
+                        return np.zeros((0, POINT_WIDTH)), False
                 rows[c, POINT_FRAME + 3 * i + j] = F[i, j]
                 if a >= 0 and b >= 0 and Ha[c, i, j] != -F[i, j]:
                     return np.zeros((0, POINT_WIDTH)), False
-        if a >= 0 and not _lever_arm(F, Ha[c, 3:, :], -1.0, rows, c, POINT_LEVER_A):
-            return np.zeros((0, POINT_WIDTH)), False
-        if b >= 0 and not _lever_arm(F, Hb[c, 3:, :], 1.0, rows, c, POINT_LEVER_B):
-            return np.zeros((0, POINT_WIDTH)), False
+        K[:, :] = 0.0
+        la0 = la1 = la2 = lb0 = lb1 = lb2 = 0.0
+        if a >= 0:
+            ok, la0, la1, la2 = _lever_arm(F, Ha[c, 3:, :], -1.0, S)
+            if not ok:
+                return np.zeros((0, POINT_WIDTH)), False
+            rows[c, POINT_LEVER_A] = la0
+            rows[c, POINT_LEVER_A + 1] = la1
+            rows[c, POINT_LEVER_A + 2] = la2
+        if b >= 0:
+            ok, lb0, lb1, lb2 = _lever_arm(F, Hb[c, 3:, :], 1.0, S)
+            if not ok:
+                return np.zeros((0, POINT_WIDTH)), False
+            rows[c, POINT_LEVER_B] = lb0
+            rows[c, POINT_LEVER_B + 1] = lb1
+            rows[c, POINT_LEVER_B + 2] = lb2
+        if a >= 0 and a == b:
+            # both points on one body: the translations cancel, the rotation acts on l_b - l_a
+            _add_point_mobility(bodies, b, lb0 - la0, lb1 - la1, lb2 - la2, False, K, S)
+        else:
+            if a >= 0:
+                _add_point_mobility(bodies, a, la0, la1, la2, True, K, S)
+            if b >= 0:
+                _add_point_mobility(bodies, b, lb0, lb1, lb2, True, K, S)
+        for i in range(3):
+            for j in range(3):
+                KF[i, j] = K[i, 0] * F[0, j] + K[i, 1] * F[1, j] + K[i, 2] * F[2, j]
+        w00 = F[0, 0] * KF[0, 0] + F[1, 0] * KF[1, 0] + F[2, 0] * KF[2, 0]
+        w11 = F[0, 1] * KF[0, 1] + F[1, 1] * KF[1, 1] + F[2, 1] * KF[2, 1]
+        w22 = F[0, 2] * KF[0, 2] + F[1, 2] * KF[1, 2] + F[2, 2] * KF[2, 2]
+        # symmetrised as ``_delassus_blocks`` does
+        w01 = 0.5 * (F[0, 0] * KF[0, 1] + F[1, 0] * KF[1, 1] + F[2, 0] * KF[2, 1]
+                     + F[0, 1] * KF[0, 0] + F[1, 1] * KF[1, 0] + F[2, 1] * KF[2, 0])
+        w02 = 0.5 * (F[0, 0] * KF[0, 2] + F[1, 0] * KF[1, 2] + F[2, 0] * KF[2, 2]
+                     + F[0, 2] * KF[0, 0] + F[1, 2] * KF[1, 0] + F[2, 2] * KF[2, 0])
+        w12 = 0.5 * (F[0, 1] * KF[0, 2] + F[1, 1] * KF[1, 2] + F[2, 1] * KF[2, 2]
+                     + F[0, 2] * KF[0, 1] + F[1, 2] * KF[1, 1] + F[2, 2] * KF[2, 1])
+        singular = _store_local_block(rows, c, ROW_W, w00, w01, w02, w11, w12, w22)
+        rows[c, ROW_SINGULAR] = 1.0 if singular else 0.0
     return rows, True
 
 
@@ -1115,21 +1184,21 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
     if n_c == 0:
         return 0, 0.0
     n_b = inv_mass.shape[0]
-    MHa = _generalised_inverse_mass_times_h(body_a, Ha, inv_mass)
-    MHb = _generalised_inverse_mass_times_h(body_b, Hb, inv_mass)
-    blocks, singular = _delassus_blocks(body_a, body_b, Ha, Hb, MHa, MHb)
     point = False
     bodies = np.zeros((0, BODY_WIDTH))
     rows = np.zeros((0, POINT_WIDTH))
     if point_form:
         bodies, point = _rigid_bodies(inv_mass)
         if point:
-            rows, point = _point_rows(body_a, body_b, Ha, Hb, blocks, singular, w, mu, cohesion)
+            rows, point = _point_rows(body_a, body_b, Ha, Hb, bodies, w, mu, cohesion)
     if point:
         # the massless row n_b of v_work stands for "no body": the sweep never branches on it
         none = n_b
     else:
         none = -1
+        MHa = _generalised_inverse_mass_times_h(body_a, Ha, inv_mass)
+        MHb = _generalised_inverse_mass_times_h(body_b, Hb, inv_mass)
+        blocks, singular = _delassus_blocks(body_a, body_b, Ha, Hb, MHa, MHb)
         rows = _generic_rows(Ha, Hb, MHa, MHb, blocks, singular, w, mu, cohesion)
     v_work = np.zeros((n_b + 1, 6))
     v_work[:n_b] = v
@@ -1151,7 +1220,9 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
     if norm_kind == NORM_NATURAL:
         zero = np.zeros((n_c, 3))
         sum_q = _rows_natural_map_sums(point, rows, v_work, ia, ib, zero)[1]
-    v_start = v_work.copy()
+    # v_free, kept for Anderson's resyncs (``_resync``) alone: a step of a large sample
+    # allocates nothing it does not use
+    v_start = v_work.copy() if acceleration == ACCELERATION_ANDERSON else np.zeros((0, 6))
     _scatter_all(point, rows, bodies, v_work, ia, ib, none, r_work)
     if ordering == 2:
         np.random.seed(seed)
@@ -1165,8 +1236,9 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
     next_check = _check_interval(check_every, 0)
     best = np.inf
     best_sweep = 0
-    r_start = r_work.copy()
-    move = np.zeros((n_c, 3))
+    accelerated = acceleration == ACCELERATION_NNCG or acceleration == ACCELERATION_ANDERSON
+    r_start = r_work.copy() if accelerated else np.zeros((0, 3))
+    move = np.zeros((n_c if accelerated or extrapolate else 0, 3))
     if acceleration == ACCELERATION_NNCG:
         direction = np.zeros((n_c, 3))
     else:
@@ -1296,7 +1368,7 @@ def _assembled_local_blocks(diagonal, blocks):
         w11 = blocks[k, 1, 1]
         w12 = 0.5 * (blocks[k, 1, 2] + blocks[k, 2, 1])
         w22 = blocks[k, 2, 2]
-        singular[c] = _store_local_block(out, c, w00, w01, w02, w11, w12, w22)
+        singular[c] = _store_local_block(out, c, 0, w00, w01, w02, w11, w12, w22)
     return out, singular
 
 

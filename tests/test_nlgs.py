@@ -497,10 +497,8 @@ def test_point_rows_are_used_only_for_point_contacts_between_rigid_bodies():
     problem = rigid_point_problem(20)[0]
     bodies, rigid = _rigid_bodies(problem["inv_mass"])
     assert rigid
-    n_c = problem["mu"].size
-    blocks, singular = np.zeros((n_c, 12)), np.zeros(n_c, dtype=np.bool_)
-    args = (problem["body_a"], problem["body_b"], problem["Ha"], problem["Hb"], blocks,
-            singular, problem["w"], problem["mu"], problem["cohesion"])
+    args = (problem["body_a"], problem["body_b"], problem["Ha"], problem["Hb"], bodies,
+            problem["w"], problem["mu"], problem["cohesion"])
     rows, point = _point_rows(*args)
     assert point
     # a lever arm recovered from H: row 3 of Hb is (l x F[:, k])_x = l_y F_zk - l_z F_yk
@@ -513,6 +511,36 @@ def test_point_rows_are_used_only_for_point_contacts_between_rigid_bodies():
     full = problem["inv_mass"].copy()
     full[1, 0, 4] = full[1, 4, 0] = 0.01  # translation-rotation coupling
     assert not _rigid_bodies(full)[1]
+
+
+def test_point_rows_hold_the_delassus_blocks_of_the_dense_problem():
+    """W_cc formed from frames, lever arms and rigid bodies equals the block of H^T M^-1 H, and
+    its stored inverse inverts it: free bodies, the ground, a body blocked in z and in every
+    rotation and two points of one body (singular blocks)."""
+    problem = rigid_point_problem(22)[0]
+    problem["body_a"][3] = problem["body_b"][3]  # both points on one body
+    problem["body_a"][7], problem["body_b"][7] = -1, 0  # the blocked body on the ground
+    n_c = problem["mu"].size
+    W = dense_delassus(problem, 7)[2]
+    bodies, _ = _rigid_bodies(problem["inv_mass"])
+    rows, point = _point_rows(problem["body_a"], problem["body_b"], problem["Ha"],
+                              problem["Hb"], bodies, problem["w"], problem["mu"],
+                              problem["cohesion"])
+    assert point
+    upper = np.triu_indices(3)
+    for c in range(n_c):
+        block = W[3 * c:3 * c + 3, 3 * c:3 * c + 3]
+        assert np.allclose(rows[c, 6:12], block[upper], rtol=1e-12,
+                           atol=1e-14 * abs(block).max())
+        inverse = np.zeros((3, 3))
+        inverse[upper] = rows[c, 12:18]
+        inverse = inverse + np.triu(inverse, 1).T
+        singular = rows[c, 5] != 0.0
+        # body 0 alone moves in x and y only; a rotation alone cannot move two points of one
+        # body apart along l_b - l_a
+        on_blocked = problem["body_a"][c] < 0 and problem["body_b"][c] == 0
+        assert singular == (on_blocked or c == 3)
+        assert np.allclose(inverse, np.linalg.pinv(block), rtol=1e-9, atol=1e-12)
 
 
 @pytest.mark.parametrize("seed,ordering", [(21, 0), (24, 4)])
