@@ -118,39 +118,6 @@ def _store_local_block(out, c, base, w00, w01, w02, w11, w12, w22):
 
 
 @jit
-def _delassus_blocks(body_a, body_b, Ha, Hb, MHa, MHb):
-    """(n_c, 12) float64: per contact the six entries of W_cc (w00 w01 w02 w11 w12 w22) and of
-    its (pseudo-)inverse; and (n_c,) bool, the singular flags."""
-    n_c = Ha.shape[0]
-    blocks = np.zeros((n_c, 12))
-    singular = np.zeros(n_c, dtype=np.bool_)
-    W = np.zeros((3, 3))
-    for c in range(n_c):
-        a = body_a[c]
-        b = body_b[c]
-        for i in range(3):
-            for k in range(3):
-                acc = 0.0
-                for j in range(6):
-                    if a >= 0:
-                        acc += Ha[c, j, i] * MHa[c, j, k]
-                    if b >= 0:
-                        acc += Hb[c, j, i] * MHb[c, j, k]
-                    if a >= 0 and a == b:
-                        acc += Ha[c, j, i] * MHb[c, j, k] + Hb[c, j, i] * MHa[c, j, k]
-                W[i, k] = acc
-        # symmetrise: rounding makes W[i, k] and W[k, i] differ in the last bits
-        w00 = W[0, 0]
-        w01 = 0.5 * (W[0, 1] + W[1, 0])
-        w02 = 0.5 * (W[0, 2] + W[2, 0])
-        w11 = W[1, 1]
-        w12 = 0.5 * (W[1, 2] + W[2, 1])
-        w22 = W[2, 2]
-        singular[c] = _store_local_block(blocks, c, 0, w00, w01, w02, w11, w12, w22)
-    return blocks, singular
-
-
-@jit
 def _scatter(body, MH, c, d0, d1, d2, v):
     b = body[c]
     if b >= 0:
@@ -305,30 +272,57 @@ BODY_WIDTH = 12
 POINT_FORM_TOLERANCE = 1e-12
 
 
-@jit
-def _fill_header(rows, c, blocks, singular, w, mu, cohesion):
-    for k in range(3):
-        rows[c, ROW_OFFSET + k] = w[c, k]
-    rows[c, ROW_MU] = mu[c]
-    rows[c, ROW_COHESION] = cohesion[c]
-    rows[c, ROW_SINGULAR] = 1.0 if singular[c] else 0.0
-    for k in range(12):
-        rows[c, ROW_W + k] = blocks[c, k]
+@jit(inline="always")
+def _mass_times_h(body, H, inv_mass, c, rows, offset):
+    """rows[c, offset : offset + 18] = inv_mass[body] @ H[c] (6x3 row-major), left as it is
+    (zero) when body = -1."""
+    if body < 0:
+        return
+    for i in range(6):
+        for k in range(3):
+            acc = 0.0
+            for j in range(6):
+                acc += inv_mass[body, i, j] * H[c, j, k]
+            rows[c, offset + 3 * i + k] = acc
 
 
 @jit
-def _generic_rows(Ha, Hb, MHa, MHb, blocks, singular, w, mu, cohesion):
-    """(n_c, GENERIC_WIDTH) float64 rows of the generic layout."""
+def _generic_rows(body_a, body_b, Ha, Hb, inv_mass, w, mu, cohesion):
+    """(n_c, GENERIC_WIDTH) float64 rows of the generic layout, in one pass: H and M^-1 H of
+    both sides, W_cc = H_c^T M^-1 H_c (symmetrised: rounding makes W[i, k] and W[k, i] differ
+    in the last bits) and its (pseudo-)inverse."""
     n_c = Ha.shape[0]
     rows = np.zeros((n_c, GENERIC_WIDTH))
+    W = np.empty((3, 3))
     for c in range(n_c):
-        _fill_header(rows, c, blocks, singular, w, mu, cohesion)
+        for k in range(3):
+            rows[c, ROW_OFFSET + k] = w[c, k]
+        rows[c, ROW_MU] = mu[c]
+        rows[c, ROW_COHESION] = cohesion[c]
         for j in range(6):
             for k in range(3):
                 rows[c, GENERIC_HA + 3 * j + k] = Ha[c, j, k]
                 rows[c, GENERIC_HB + 3 * j + k] = Hb[c, j, k]
-                rows[c, GENERIC_MHA + 3 * j + k] = MHa[c, j, k]
-                rows[c, GENERIC_MHB + 3 * j + k] = MHb[c, j, k]
+        a = body_a[c]
+        b = body_b[c]
+        _mass_times_h(a, Ha, inv_mass, c, rows, GENERIC_MHA)
+        _mass_times_h(b, Hb, inv_mass, c, rows, GENERIC_MHB)
+        for i in range(3):
+            for k in range(3):
+                acc = 0.0
+                for j in range(6):
+                    if a >= 0:
+                        acc += Ha[c, j, i] * rows[c, GENERIC_MHA + 3 * j + k]
+                    if b >= 0:
+                        acc += Hb[c, j, i] * rows[c, GENERIC_MHB + 3 * j + k]
+                    if a >= 0 and a == b:
+                        acc += (Ha[c, j, i] * rows[c, GENERIC_MHB + 3 * j + k]
+                                + Hb[c, j, i] * rows[c, GENERIC_MHA + 3 * j + k])
+                W[i, k] = acc
+        singular = _store_local_block(rows, c, ROW_W, W[0, 0], 0.5 * (W[0, 1] + W[1, 0]),
+                                      0.5 * (W[0, 2] + W[2, 0]), W[1, 1],
+                                      0.5 * (W[1, 2] + W[2, 1]), W[2, 2])
+        rows[c, ROW_SINGULAR] = 1.0 if singular else 0.0
     return rows
 
 
@@ -463,7 +457,7 @@ def _point_rows(body_a, body_b, Ha, Hb, bodies, w, mu, cohesion):
         w00 = F[0, 0] * KF[0, 0] + F[1, 0] * KF[1, 0] + F[2, 0] * KF[2, 0]
         w11 = F[0, 1] * KF[0, 1] + F[1, 1] * KF[1, 1] + F[2, 1] * KF[2, 1]
         w22 = F[0, 2] * KF[0, 2] + F[1, 2] * KF[1, 2] + F[2, 2] * KF[2, 2]
-        # symmetrised as ``_delassus_blocks`` does
+        # symmetrised as ``_generic_rows`` does
         w01 = 0.5 * (F[0, 0] * KF[0, 1] + F[1, 0] * KF[1, 1] + F[2, 0] * KF[2, 1]
                      + F[0, 1] * KF[0, 0] + F[1, 1] * KF[1, 0] + F[2, 1] * KF[2, 0])
         w02 = 0.5 * (F[0, 0] * KF[0, 2] + F[1, 0] * KF[1, 2] + F[2, 0] * KF[2, 2]
@@ -1196,10 +1190,7 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
         none = n_b
     else:
         none = -1
-        MHa = _generalised_inverse_mass_times_h(body_a, Ha, inv_mass)
-        MHb = _generalised_inverse_mass_times_h(body_b, Hb, inv_mass)
-        blocks, singular = _delassus_blocks(body_a, body_b, Ha, Hb, MHa, MHb)
-        rows = _generic_rows(Ha, Hb, MHa, MHb, blocks, singular, w, mu, cohesion)
+        rows = _generic_rows(body_a, body_b, Ha, Hb, inv_mass, w, mu, cohesion)
     v_work = np.zeros((n_b + 1, 6))
     v_work[:n_b] = v
     ia = np.where(body_a >= 0, body_a, none)
