@@ -22,7 +22,8 @@ speed at equal accuracy when neither meets the tolerance. Prints a table with sw
 seconds, ratios Siconos / ours and contact updates per second (local solves actually done /
 seconds: contacts skipped while open are not counted; Siconos: contacts x sweeps), then the raw
 rate of plain sweeps (every contact visited, no convergence test) of the point-contact rows,
-the generic rows and the assembled path.
+the generic rows and the assembled path, and the matrix-free set-up (rows, W_cc and its
+inverse, |q| for the natural-map error: a solve of no sweep) in sweeps' worth of those sweeps.
 Times are CPU seconds of the solve only (the machine is shared: process time is what the
 solver itself used; our kernels are compiled beforehand; Siconos's time is taken around
 ``fc3d_nsgs`` inside its process). A solve under SHORT = 0.1 s is timed in batches of identical
@@ -357,22 +358,31 @@ RATE_SWEEPS = 200
 def raw_update_rate(body, blocked, local, cohesion=None):
     """Local solves per CPU second of plain sweeps (every contact visited, no convergence test):
     matrix-free with the point-contact rows (None when the problem has not that form) and with
-    the generic rows (None if not a body-form problem), and assembled."""
+    the generic rows (None if not a body-form problem), and assembled; and the matrix-free
+    set-up (a solve of no sweep) in sweeps' worth of those plain sweeps, point and generic."""
     plain = dict(check_every=10 ** 9, skip_open=False)
     rates = []
+    setups = []
     for point_form in (True, False):
         if body is None or (point_form and not has_point_form(body)):
             rates.append(None)
+            setups.append(None)
             continue
         # one sweep first: a new array layout (e.g. a non-contiguous view) compiles a new version
         run_ours_matrix_free(body, 0.0, 1, cohesion, point_form=point_form, **plain)
         seconds, _, updates, _ = run_ours_matrix_free(body, 0.0, RATE_SWEEPS, cohesion,
                                                       point_form=point_form, **plain)
+        setup = run_ours_matrix_free(body, 0.0, 0, cohesion, point_form=point_form, **plain)[0]
         rates.append(updates / seconds)
+        setups.append(setup / ((seconds - setup) / RATE_SWEEPS))
     run_ours_assembled(blocked, local, 0.0, 1, **plain)
     seconds, _, updates, _ = run_ours_assembled(blocked, local, 0.0, RATE_SWEEPS, **plain)
     rates.append(updates / seconds)
-    return rates
+    return rates, setups
+
+
+def _setup(sweeps):
+    return f"{sweeps:5.1f}" if sweeps is not None else "    -"
 
 
 def has_point_form(body):
@@ -397,9 +407,10 @@ def bench_problem(name, problem, max_sweeps, skip_siconos, options, lines, rate_
     if body is None and isinstance(problem, GlobalProblem):
         body = body_form(problem)
     blocked = block_rows(local.W)
-    rates = raw_update_rate(body, blocked, local, cohesion)
+    rates, setups = raw_update_rate(body, blocked, local, cohesion)
     rate_lines.append(f"{name[:34]:34s} {n_c:6d} matrix-free point {_rate(rates[0])}  generic "
-                      f"{_rate(rates[1])}  assembled {_rate(rates[2])}  M updates/s")
+                      f"{_rate(rates[1])}  assembled {_rate(rates[2])}  M updates/s; set-up "
+                      f"point {_setup(setups[0])} generic {_setup(setups[1])} sweeps")
     print(rate_lines[-1], flush=True)
     siconos = None
     if not skip_siconos:
