@@ -41,11 +41,9 @@ H and M^-1 H of both sides (33 instead of 90 float64: large problems are limited
 traffic); any other problem (FCLIB global problems with general blocks) runs the generic rows.
 Both give the same iterates up to rounding. The point rows are built in one pass from H and the
 bodies (W_cc = F^T (K_a + K_b) F with each body's mobility K at its lever arm), without the
-M^-1 H of the generic rows, and a plain solve allocates no buffer it does not use: the set-up
-of an engine solve takes 6.1-6.9 ms instead of 28-38 ms on the sheared 2,000-grain sample
-(33,899 contacts, about 6 sweeps' worth instead of 30), 6.4 ms instead of 26-39 ms on the
-24x24x6 pile (the 22-25 MB the old set-up allocated came back from the system at a page fault
-per 4 KB), 0.9 ms instead of 2.1 on the 8x8x8 pile (no faults).
+M^-1 H of the generic rows, and a plain solve allocates no buffer it does not use (memory
+fresh from the system costs a page fault per 4 KB): the set-up of an engine solve on the
+sheared 2,000-grain sample (33,899 contacts) takes 6-7 ms, about 6 sweeps' worth (README).
 
 Ordering (``ordering``): 0 = forward every sweep, 1 = forward then backward (symmetric GS),
 2 = a fresh random permutation every sweep (Siconos's NSGS shuffle), seeded by ``seed``,
