@@ -30,6 +30,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from solver import narrowphase  # noqa: E402
+from solver.memory import keep_freed_memory  # noqa: E402
 from solver.model import build_model  # noqa: E402
 from solver.state import State  # noqa: E402
 from solver.step import Engine  # noqa: E402
@@ -134,6 +135,8 @@ def main(argv=None):
     parser.add_argument("--nscd", action="append", default=[], metavar="KEY=TOML_VALUE",
                         help="override a [nscd] key of the shear scene (repeatable), e.g. natural_check=false")
     args = parser.parse_args(argv)
+    # as ``python -m solver run`` does before it loads anything (solver.memory)
+    keep_freed_memory()
     nscd = {}
     for item in args.nscd:
         key, _, value = item.partition("=")

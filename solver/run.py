@@ -30,6 +30,7 @@ import tomllib
 import numpy as np
 
 import solver
+from solver.memory import keep_freed_memory
 from solver.model import build_model
 from solver.state import State, shape_kinematics
 from solver.step import NORM_KINDS, Engine
@@ -188,6 +189,8 @@ def _format_eta(seconds):
 
 def run(scene_path, results_path, resume=False, progress_interval=5.0, stream=sys.stderr):
     """Run ``scene_path`` to completion; returns the exit status (0 done, 130 interrupted)."""
+    # before the model's arrays: the whole run then reuses freed memory (solver.memory)
+    keep_freed_memory()
     scene, sample = formats.load_scene(scene_path)
     check_engine_keys(scene, scene_path)
     model = build_model(scene, sample, scene_path)

@@ -38,6 +38,7 @@ import numpy as np
 from solver import narrowphase
 from solver.broadphase import VerletList
 from solver.jit import jit
+from solver.memory import keep_freed_memory
 from solver.model import DOF_BLOCKED, DOF_DYNAMIC, DOF_IMPOSED
 from solver.nlgs import natural_map_error, solve_nlgs
 from solver.state import pose, posed_geometry, quaternion_multiply, rotation_matrix
@@ -330,6 +331,8 @@ class Engine:
     """
 
     def __init__(self, model, scene, monitor=None):
+        # every step allocates the same large buffers: keep them for the next (solver.memory)
+        keep_freed_memory()
         self.model = model
         nscd, physics = scene["nscd"], scene["physics"]
         self.h = float(nscd["time_step"])
