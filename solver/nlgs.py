@@ -79,22 +79,28 @@ from solver.jit import jit
 from solver.local import natural_map_residual, project_cone, solve_local_coulomb, symmetric_inverse
 
 
+@jit(inline="always")
+def _mass_times_h(body, H, inv_mass, c, rows, offset):
+    """rows[c, offset : offset + 18] = inv_mass[body] @ H[c] (6x3 row-major), left as it is
+    (zero) when body = -1."""
+    if body < 0:
+        return
+    for i in range(6):
+        for k in range(3):
+            acc = 0.0
+            for j in range(6):
+                acc += inv_mass[body, i, j] * H[c, j, k]
+            rows[c, offset + 3 * i + k] = acc
+
+
 @jit
 def _generalised_inverse_mass_times_h(body, H, inv_mass):
     """(n_c, 6, 3) float64: inv_mass[body[c]] @ H[c], zero where body[c] = -1."""
     n_c = H.shape[0]
-    out = np.zeros((n_c, 6, 3))
+    out = np.zeros((n_c, 18))
     for c in range(n_c):
-        b = body[c]
-        if b < 0:
-            continue
-        for i in range(6):
-            for k in range(3):
-                acc = 0.0
-                for j in range(6):
-                    acc += inv_mass[b, i, j] * H[c, j, k]
-                out[c, i, k] = acc
-    return out
+        _mass_times_h(body[c], H, inv_mass, c, out, 0)
+    return out.reshape((n_c, 6, 3))
 
 
 @jit
@@ -270,20 +276,6 @@ POINT_FRAME, POINT_LEVER_A, POINT_LEVER_B, POINT_WIDTH = 18, 27, 30, 33
 # a body of the point form: inverse masses along x, y, z, then the 3x3 rotational block
 BODY_WIDTH = 12
 POINT_FORM_TOLERANCE = 1e-12
-
-
-@jit(inline="always")
-def _mass_times_h(body, H, inv_mass, c, rows, offset):
-    """rows[c, offset : offset + 18] = inv_mass[body] @ H[c] (6x3 row-major), left as it is
-    (zero) when body = -1."""
-    if body < 0:
-        return
-    for i in range(6):
-        for k in range(3):
-            acc = 0.0
-            for j in range(6):
-                acc += inv_mass[body, i, j] * H[c, j, k]
-            rows[c, offset + 3 * i + k] = acc
 
 
 @jit
