@@ -5,8 +5,9 @@ under Anderson acceleration its history: 22 MB a step on the 2,000-grain sample)
 glibc's malloc hands blocks over its mmap threshold back to the system when they are freed,
 and trims the top of its heap, so that every step takes its buffers fresh from the kernel: a
 page fault per 4 KB: about 5,500 a step with Anderson on that sample, whose NLGS then takes
-113 ms a step instead of 90 (README). With the mmap threshold at its maximum and no trimming,
-the next step reuses the same memory; the process keeps its peak size.
+113 ms a step instead of 90 (README). With large blocks taken from the heap instead of mapped
+one by one, and the heap never trimmed, the next step reuses the same memory; the process keeps
+its peak size. (glibc still maps memory when the heap cannot grow.)
 """
 from __future__ import annotations
 
@@ -15,9 +16,7 @@ import sys
 
 # glibc's <malloc.h>
 M_TRIM_THRESHOLD = -1
-M_MMAP_THRESHOLD = -3
-# the largest mmap threshold glibc accepts on 64 bits (its DEFAULT_MMAP_THRESHOLD_MAX)
-MMAP_THRESHOLD_MAX = 32 * 1024 * 1024
+M_MMAP_MAX = -4
 
 _applied = None
 
@@ -36,6 +35,7 @@ def keep_freed_memory():
             if mallopt is not None:
                 mallopt.argtypes = (ctypes.c_int, ctypes.c_int)
                 mallopt.restype = ctypes.c_int
-                _applied = (bool(mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD_MAX))
-                            and bool(mallopt(M_TRIM_THRESHOLD, -1)))
+                # no block of its own mapping (an mmap threshold cannot exceed 32 MB, less
+                # than the rows of a 27,000-grain sample), no trimming of the heap
+                _applied = bool(mallopt(M_MMAP_MAX, 0)) and bool(mallopt(M_TRIM_THRESHOLD, -1))
     return _applied
