@@ -27,7 +27,9 @@ inverse, |q| for the natural-map error: a solve of no sweep) in sweeps' worth of
 Times are CPU seconds of the solve only (the machine is shared: process time is what the
 solver itself used; our kernels are compiled beforehand; Siconos's time is taken around
 ``fc3d_nsgs`` inside its process). A solve under SHORT = 0.1 s is timed in batches of identical
-solves from prepared inputs, on both sides (``best_of``).
+solves from prepared inputs, on both sides (``best_of``); ours are called through their
+compiled entry points (``solver.jit.compiled_entry``: no numba type dispatch, ~0.8 us a call),
+as Siconos's C function is through its SWIG wrapper.
 """
 import argparse
 import json
@@ -46,6 +48,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from solver.fclib import (BodyForm, GlobalProblem, LocalProblem, block_rows,  # noqa: E402
                           body_form, condense, contract_error, read_problem, _warm_up)
+from solver.jit import compiled_entry  # noqa: E402
 from solver.nlgs import _point_rows, _rigid_bodies, solve_nlgs, solve_nlgs_assembled  # noqa: E402,E501
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "fclib"
@@ -284,15 +287,20 @@ def run_ours_matrix_free(body, tolerance, max_sweeps, cohesion=None, **options):
                 options.get("point_form", True))
     extrapolate = options.get("extrapolate", False)
 
+    def arguments(r, v, stats):
+        return (body.body_a, body.body_b, body.Ha, body.Hb, body.inv_mass, v, body.w, body.mu,
+                cohesion, r, tolerance, max_sweeps, *settings, stats, extrapolate)
+
+    solve = compiled_entry(solve_nlgs, *arguments(np.zeros((n_c, 3)), body.v_free.copy(),
+                                                  np.zeros(2, dtype=np.int64)))
+
     def solve_batch(count):
-        inputs = [(np.zeros((n_c, 3)), body.v_free.copy(), np.zeros(2, dtype=np.int64))
+        inputs = [arguments(np.zeros((n_c, 3)), body.v_free.copy(), np.zeros(2, dtype=np.int64))
                   for _ in range(count)]
         start = time.process_time()
-        for r, v, stats in inputs:
-            sweeps, _ = solve_nlgs(body.body_a, body.body_b, body.Ha, body.Hb, body.inv_mass,
-                                   v, body.w, body.mu, cohesion, r, tolerance, max_sweeps,
-                                   *settings, stats, extrapolate)
-        return time.process_time() - start, (sweeps, stats, r)
+        for args in inputs:
+            sweeps, _ = solve(*args)
+        return time.process_time() - start, (sweeps, args[-2], args[9])
 
     seconds, (sweeps, stats, r) = best_of(solve_batch)
     r[:, 0] += cohesion
@@ -306,15 +314,20 @@ def run_ours_assembled(blocked, local, tolerance, max_sweeps, **options):
                 options.get("check_every", 0), 0, options.get("skip_open", True))
     extrapolate = options.get("extrapolate", False)
 
+    def arguments(r, stats):
+        return (row_ptr, block_col, blocks, q, local.mu, r, tolerance, max_sweeps, *settings,
+                stats, extrapolate)
+
+    solve = compiled_entry(solve_nlgs_assembled, *arguments(np.zeros((local.mu.size, 3)),
+                                                            np.zeros(2, dtype=np.int64)))
+
     def solve_batch(count):
-        inputs = [(np.zeros((local.mu.size, 3)), np.zeros(2, dtype=np.int64))
+        inputs = [arguments(np.zeros((local.mu.size, 3)), np.zeros(2, dtype=np.int64))
                   for _ in range(count)]
         start = time.process_time()
-        for r, stats in inputs:
-            sweeps, _ = solve_nlgs_assembled(row_ptr, block_col, blocks, q, local.mu, r,
-                                             tolerance, max_sweeps, *settings, stats,
-                                             extrapolate)
-        return time.process_time() - start, (sweeps, stats, r)
+        for args in inputs:
+            sweeps, _ = solve(*args)
+        return time.process_time() - start, (sweeps, args[-2], args[5])
 
     seconds, (sweeps, stats, r) = best_of(solve_batch)
     return seconds, int(sweeps), int(stats[0]), r

@@ -15,3 +15,18 @@ def jit(*args, **kwargs):
     if args and callable(args[0]):
         return numba.njit(**options)(args[0])
     return numba.njit(*args, **options)
+
+
+def compiled_entry(kernel, *args):
+    """The compiled code of ``kernel`` (a ``jit`` function) for the types of ``args``, called
+    with no per-call type dispatch.
+
+    Numba's dispatcher types every argument of every call (about 0.8 us for the 16 arguments of
+    ``solve_nlgs_assembled``: most of the time of a one-contact solve); its compiled entry point
+    converts them directly. For loops over many small problems, e.g. timing a solver against a C
+    library's call. Every call must pass arguments of exactly the types of ``args`` (arrays of
+    the same dtype, dimensions and layout): the entry point does not check them.
+    """
+    signature = tuple(numba.typeof(value) for value in args)
+    kernel.compile(signature)
+    return kernel.overloads[signature].entry_point

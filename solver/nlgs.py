@@ -1324,26 +1324,17 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
 # ---------------------------------------------------------------- assembled W in 3x3 blocks
 
 @jit
-def assembled_diagonal(row_ptr, block_col, blocks):
-    """(n_c,) int64: index in ``blocks`` of every diagonal block W_cc (-1 when absent)."""
-    n_c = row_ptr.shape[0] - 1
-    diagonal = np.full(n_c, -1, dtype=np.int64)
-    for c in range(n_c):
-        for k in range(row_ptr[c], row_ptr[c + 1]):
-            if block_col[k] == c:
-                diagonal[c] = k
-    return diagonal
-
-
-@jit
-def _assembled_local_blocks(diagonal, blocks):
-    n_c = diagonal.shape[0]
-    out = np.zeros((n_c, 12))
-    singular = np.zeros(n_c, dtype=np.bool_)
-    for c in range(n_c):
-        k = diagonal[c]
+def _assembled_local_blocks(row_ptr, block_col, blocks, out, singular):
+    """out[c, :12] = W_cc's six entries and its (pseudo-)inverse's (``_store_local_block``,
+    W_cc symmetrised); singular[c] = 1 when W_cc is singular or absent, else 0."""
+    for c in range(row_ptr.shape[0] - 1):
+        k = -1
+        for j in range(row_ptr[c], row_ptr[c + 1]):
+            if block_col[j] == c:
+                k = j
         if k < 0:
-            singular[c] = True
+            out[c, :] = 0.0
+            singular[c] = 1
             continue
         w00 = blocks[k, 0, 0]
         w01 = 0.5 * (blocks[k, 0, 1] + blocks[k, 1, 0])
@@ -1352,7 +1343,6 @@ def _assembled_local_blocks(diagonal, blocks):
         w12 = 0.5 * (blocks[k, 1, 2] + blocks[k, 2, 1])
         w22 = blocks[k, 2, 2]
         singular[c] = _store_local_block(out, c, 0, w00, w01, w02, w11, w12, w22)
-    return out, singular
 
 
 @jit
@@ -1470,13 +1460,22 @@ def solve_nlgs_assembled(row_ptr, block_col, blocks, q, mu, r, tol, max_sweeps, 
     n_c = q.shape[0]
     if n_c == 0:
         return 0, 0.0
-    diagonal = assembled_diagonal(row_ptr, block_col, blocks)
-    local, singular = _assembled_local_blocks(diagonal, blocks)
+    # two allocations for all the set-up (a problem solved in a sweep or two is mostly this
+    # function's fixed cost): the local blocks, plus a last row for the MAXM sums; the order,
+    # the idle counts and the singular flags
+    local = np.empty((n_c + 1, 12))
+    acc = local[n_c, :MAXM_WIDTH]
+    acc[:] = 0.0
+    counts = np.empty((3, n_c), dtype=np.int64)
+    order = counts[0]
+    idle = counts[1]
+    singular = counts[2]
+    _assembled_local_blocks(row_ptr, block_col, blocks, local, singular)
     if ordering == 2:
         np.random.seed(seed)
-    order = np.arange(n_c)
-    idle = np.zeros(n_c, dtype=np.int64)
-    acc = np.zeros(MAXM_WIDTH)
+    for c in range(n_c):
+        order[c] = c
+        idle[c] = 0
     error = np.inf
     sweeps = 0
     updates = 0
@@ -1490,16 +1489,15 @@ def solve_nlgs_assembled(row_ptr, block_col, blocks, q, mu, r, tol, max_sweeps, 
     reference_sweep = 0
     first_relaxation = relaxation
     recoveries = 0
-    # allocated when first needed (a small problem solved in a sweep or two is mostly this
-    # function's fixed cost)
-    unset = np.empty((0, 3))
+    # allocated when first needed (empty views until then)
+    unset = r[:0]
     r_best = unset
     r_segment = unset
     move = unset
-    residual = np.empty(0)
+    residual = acc[:0]
     no_cohesion = residual
     drift_state = residual
-    snaps = np.empty((0, n_c, 3))
+    snaps = unset.reshape((0, n_c, 3))
     jumps = 0
     while sweeps < max_sweeps:
         _next_order(order, sweeps, ordering)
@@ -1512,7 +1510,7 @@ def solve_nlgs_assembled(row_ptr, block_col, blocks, q, mu, r, tol, max_sweeps, 
                 continue
             was_open = r[c, 0] == 0.0
             u0, u1, u2 = _assembled_row_velocity(row_ptr, block_col, blocks, q, r, c)
-            d0, d1, d2 = _update_contact(local, 0, singular[c], c, u0, u1, u2, mu[c], 0.0, r,
+            d0, d1, d2 = _update_contact(local, 0, singular[c] != 0, c, u0, u1, u2, mu[c], 0.0, r,
                                          relaxation)
             updates += 1
             if was_open and r[c, 0] == 0.0:

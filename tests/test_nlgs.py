@@ -6,6 +6,7 @@ from H and M^-1, and a dense projected fixed point (De Saxce's iteration) run to
 import numpy as np
 import pytest
 
+from solver.jit import compiled_entry
 from solver.local import solve_local_coulomb, symmetric_inverse
 from solver.nlgs import (DRIFT_OVERSHOOT, DRIFT_STRIDE, PREDICT_UNTIL, _check_interval, _cone_exit,
                          _drift_step, _point_rows, _predicted_interval, _rigid_bodies,
@@ -316,6 +317,35 @@ def test_assembled_path_equals_matrix_free_path():
     # same sweep order and local solver: the same iterates up to rounding
     assert np.allclose(r_assembled, problem["r"], rtol=1e-8, atol=1e-12)
 
+
+
+def test_assembled_path_compiled_entry_and_absent_diagonal_block():
+    """The compiled entry point (no type dispatch) solves as the dispatcher does; a contact
+    whose diagonal block is absent from W's block rows solves as with an explicit zero one."""
+    problem, H, inv_mass, W, v_free, q = random_case(6)
+    q = q.reshape(-1, 3)
+    n_c = q.shape[0]
+    W = W.copy()
+    W[0:3, 0:3] = 0.0
+    dense = W.reshape(n_c, 3, n_c, 3).transpose(0, 2, 1, 3)
+    full = (np.arange(0, n_c * n_c + 1, n_c, dtype=np.int64),
+            np.tile(np.arange(n_c, dtype=np.int64), n_c), dense.reshape(-1, 3, 3).copy())
+    keep = [(c, j) for c in range(n_c) for j in range(n_c) if (c, j) != (0, 0)]
+    sparse_rows = (np.searchsorted([c for c, _ in keep], np.arange(n_c + 1)).astype(np.int64),
+                   np.array([j for _, j in keep], dtype=np.int64),
+                   np.array([dense[c, j] for c, j in keep]))
+    results = []
+    for rows, call in ((full, solve_nlgs_assembled), (sparse_rows, None)):
+        r = np.zeros((n_c, 3))
+        stats = np.zeros(2, dtype=np.int64)
+        args = (*rows, q, problem["mu"], r, 0.0, 9, 1.0, 1, 0, 0, 0, True, stats, False)
+        call = call or compiled_entry(solve_nlgs_assembled, *args)
+        sweeps, error = call(*args)
+        assert sweeps == 9 and np.isfinite(error)
+        results.append((r, error, stats[0]))
+    assert np.array_equal(results[0][0], results[1][0]) and results[0][1:] == results[1][1:]
+    assert np.abs(results[0][0]).max() > 0.0
+    assert compiled_entry(solve_nlgs_assembled, *args) is call
 
 # ------------------------------------------------------------------ local solver
 
