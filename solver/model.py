@@ -157,6 +157,8 @@ class Model:
     Shapes (n_shape = the sample's n_body, in sample order):
       shape_body (n_shape,) int64; shape_center (n_shape, 3) m, centroid in the body frame;
       shape_radius (n_shape,) m, bounding sphere about shape_center;
+      shape_inradius (n_shape,) m, distance from shape_center to the nearest face plane (-inf
+      if the centroid is not strictly inside: then it bounds nothing);
       shape_size (n_shape,) m, cube root of the volume;
       shape_vertex_start / shape_face_start / shape_edge_start (n_shape + 1,) int64.
     Geometry (body frame): vertex_local (n_vertex, 3) m; face_normal_local (n_face, 3);
@@ -176,6 +178,7 @@ class Model:
     shape_body: np.ndarray
     shape_center: np.ndarray
     shape_radius: np.ndarray
+    shape_inradius: np.ndarray
     shape_size: np.ndarray
     shape_vertex_start: np.ndarray
     shape_face_start: np.ndarray
@@ -290,6 +293,7 @@ def build_model(scene, sample, scene_path="<scene>"):
     shape_vertex_start, shape_face_start, shape_edge_start = [0], [0], [0]
     shape_center = np.zeros((sample.n_body, 3))
     shape_radius = np.zeros(sample.n_body)
+    shape_inradius = np.zeros(sample.n_body)
     for s, geo in enumerate(geometries):
         b = shape_body[s]
         rot, origin = body_rotation0[b], body_position0[b]
@@ -309,11 +313,14 @@ def build_model(scene, sample, scene_path="<scene>"):
         shape_edge_start.append(shape_edge_start[-1] + len(geo.edges))
         shape_center[s] = (shape_props[s][1] - origin) @ rot
         shape_radius[s] = np.linalg.norm(local - shape_center[s], axis=1).max()
+        depth = (face_offset[-1] - normals @ shape_center[s]).min()
+        shape_inradius[s] = depth if depth > 0.0 else -np.inf
 
     max_face_vertices = int(np.diff(face_start).max())
     return Model(
         n_shape=sample.n_body, n_body=n_body, shape_body=shape_body, shape_center=shape_center,
-        shape_radius=shape_radius, shape_size=np.cbrt(np.array([p[0] for p in shape_props])),
+        shape_radius=shape_radius, shape_inradius=shape_inradius,
+        shape_size=np.cbrt(np.array([p[0] for p in shape_props])),
         shape_vertex_start=np.array(shape_vertex_start, dtype=np.int64),
         shape_face_start=np.array(shape_face_start, dtype=np.int64),
         shape_edge_start=np.array(shape_edge_start, dtype=np.int64),

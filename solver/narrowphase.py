@@ -42,6 +42,10 @@ FEATURE_BIAS = 1e-6
 # Edge pairs more parallel than this (|sin| of their angle) are left to the face axes.
 PARALLEL_SIN = 1e-6
 MAX_POINTS = 4
+# A face axis is skipped when its bound on the separation is below the best one by more than
+# this fraction of the other shape's radius (far above rounding: the bound is exact for
+# parallel faces, where round-off alone must not skip a tie).
+BOUND_MARGIN = 1e-9
 # A clipped contact polygon thinner than this fraction of the smaller shape radius (all its
 # points on one line, or one point) is not a face contact: the two shapes only meet along the
 # boundary of the reference face, at parallel edges whose normal is ambiguous. At a flush seam
@@ -72,33 +76,84 @@ def _cross(a, b, out):
     out[2] = a[0] * b[1] - a[1] * b[0]
 
 
+@jit(inline="always")
+def _plane_offset(g, f, shift_face, shift_vertex):
+    """Offset of face f's plane relative to the other shape's shift."""
+    return (g.face_offset[f] + g.face_normal[f, 0] * (shift_face[0] - shift_vertex[0])
+            + g.face_normal[f, 1] * (shift_face[1] - shift_vertex[1])
+            + g.face_normal[f, 2] * (shift_face[2] - shift_vertex[2]))
+
+
+@jit
+def _plane_column(g, f, col, v0, v1, d, dist):
+    """dist[:, col] = distances of vertices v0..v1 to face f's plane (offset d); their min."""
+    nx, ny, nz = g.face_normal[f, 0], g.face_normal[f, 1], g.face_normal[f, 2]
+    vertex = g.vertex
+    lowest = np.inf
+    for v in range(v0, v1):
+        x = nx * vertex[v, 0] + ny * vertex[v, 1] + nz * vertex[v, 2] - d
+        dist[v - v0, col] = x
+        if x < lowest:
+            lowest = x
+    return lowest
+
+
 @jit
 def _plane_distances(g, s_face, s_vertex, shift_face, shift_vertex, alert, dist):
     """dist[i, f] = signed distance of vertex i of shape s_vertex to plane f of shape s_face,
     each shape translated by its shift. Returns the face's largest min (the SAT separation) and
-    that face's index; returns at the first face that separates by more than ``alert`` (the
-    pair is then no contact and dist is left partly filled). (Scalar indexing throughout: row
-    views cost a reference count each.)"""
+    that face's index (the lowest index among equal ones); returns at the first face that
+    separates by more than ``alert`` (the pair is then no contact and dist is left partly
+    filled). (Scalar indexing throughout: row views cost a reference count each.)
+
+    The min over s_vertex's vertices is at most the plane's distance h to a point inside the
+    shape less the radius of a ball about it inside the shape: h - shape_inradius at the
+    centroid. The face of largest bound is taken first (usually the winner); a face whose bound
+    is below the best by BOUND_MARGIN cannot win and is skipped (about half of them for a
+    contact pair), its column marked NaN at row 0 for ``_fill_skipped``."""
     f0, f1 = g.shape_face_start[s_face], g.shape_face_start[s_face + 1]
     v0, v1 = g.shape_vertex_start[s_vertex], g.shape_vertex_start[s_vertex + 1]
-    vertex = g.vertex
-    best, best_face = -np.inf, -1
+    c0, c1, c2 = (g.shape_center[s_vertex, 0], g.shape_center[s_vertex, 1],
+                  g.shape_center[s_vertex, 2])
+    inradius = g.shape_inradius[s_vertex]
+    margin = BOUND_MARGIN * g.shape_radius[s_vertex]
+    top, first = -np.inf, f0
     for f in range(f0, f1):
-        nx, ny, nz = g.face_normal[f, 0], g.face_normal[f, 1], g.face_normal[f, 2]
-        d = (g.face_offset[f] + nx * (shift_face[0] - shift_vertex[0])
-             + ny * (shift_face[1] - shift_vertex[1]) + nz * (shift_face[2] - shift_vertex[2]))
-        lowest = np.inf
-        col = f - f0
-        for v in range(v0, v1):
-            x = nx * vertex[v, 0] + ny * vertex[v, 1] + nz * vertex[v, 2] - d
-            dist[v - v0, col] = x
-            if x < lowest:
-                lowest = x
-        if lowest > best:
+        h = (g.face_normal[f, 0] * c0 + g.face_normal[f, 1] * c1 + g.face_normal[f, 2] * c2
+             - _plane_offset(g, f, shift_face, shift_vertex))
+        if h > top:
+            top, first = h, f
+    best, best_face = -np.inf, -1
+    for k in range(f1 - f0):
+        # first, then the others in order
+        f = first
+        if k > 0:
+            f = f0 + k - 1
+            if f >= first:
+                f += 1
+        d = _plane_offset(g, f, shift_face, shift_vertex)
+        if k > 0:
+            h = g.face_normal[f, 0] * c0 + g.face_normal[f, 1] * c1 + g.face_normal[f, 2] * c2 - d
+            if h - inradius + margin < best:
+                dist[0, f - f0] = np.nan
+                continue
+        lowest = _plane_column(g, f, f - f0, v0, v1, d, dist)
+        if lowest > best or (lowest == best and f < best_face):
             best, best_face = lowest, f
             if best > alert:
                 break
     return best, best_face
+
+
+@jit
+def _fill_skipped(g, s_face, s_vertex, shift_face, shift_vertex, dist):
+    """The columns of dist that ``_plane_distances`` skipped (NaN at row 0), for the edges."""
+    f0 = g.shape_face_start[s_face]
+    v0, v1 = g.shape_vertex_start[s_vertex], g.shape_vertex_start[s_vertex + 1]
+    for f in range(f0, g.shape_face_start[s_face + 1]):
+        if math.isnan(dist[0, f - f0]):
+            _plane_column(g, f, f - f0, v0, v1, _plane_offset(g, f, shift_face, shift_vertex),
+                          dist)
 
 
 @jit
@@ -415,6 +470,8 @@ def collide_shapes(g, sa, sb, shift, alert, scratch_buffers, out_normal, out_poi
             lowest = min(lowest, out_gap[i])
         if -bias <= lowest <= best_face + bias:
             return count
+    _fill_skipped(g, sa, sb, zero, shift, dist_b)
+    _fill_skipped(g, sb, sa, shift, zero, dist_a)
     na = _near_edges(g, sa, sb, dist_a, alert, edges_a)
     nb = _near_edges(g, sb, sa, dist_b, alert, edges_b)
     sep_e, ea, eb = _edge_axes(g, sa, sb, shift, edges_a, na, edges_b, nb, axis)

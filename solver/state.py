@@ -42,7 +42,7 @@ class State:
 PosedGeometry = namedtuple("PosedGeometry", [
     "shape_vertex_start", "shape_face_start", "shape_edge_start", "shape_body",
     "face_vertex_start", "face_vertex_index", "edge_vertex", "edge_face",
-    "vertex", "face_normal", "face_offset", "shape_center", "shape_radius",
+    "vertex", "face_normal", "face_offset", "shape_center", "shape_radius", "shape_inradius",
 ])
 
 
@@ -53,7 +53,7 @@ def posed_geometry(model):
         model.face_vertex_start, model.face_vertex_index, model.edge_vertex, model.edge_face,
         np.zeros_like(model.vertex_local), np.zeros_like(model.face_normal_local),
         np.zeros_like(model.face_offset_local), np.zeros((model.n_shape, 3)),
-        model.shape_radius.copy())
+        model.shape_radius.copy(), model.shape_inradius.copy())
 
 
 @jit

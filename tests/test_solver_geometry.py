@@ -255,6 +255,43 @@ def test_touching_voronoi_like_grid_gives_face_contacts_only(tmp_path):
             assert np.abs(x - centers[body]).max() == pytest.approx(0.5, abs=1e-12)
 
 
+
+def test_face_axes_with_skipped_faces_equal_brute_force(tmp_path):
+    """_plane_distances skips face planes whose bound (centroid distance less inradius) cannot
+    win; with _fill_skipped it must give what every plane against every vertex gives: the
+    separation, the first face realising it (cubes: parallel faces, the bound exact), and the
+    whole distance table. Random hulls in random poses: overlapping, touching, apart."""
+    rng = np.random.default_rng(5)
+    bodies = [synthetic.box_vertices([0, 0, 0], HALF), synthetic.box_vertices([0, 0, 1], HALF)]
+    for _ in range(6):
+        cloud = rng.normal(size=(14, 3)) * rng.uniform(0.3, 1.0, size=3)
+        bodies.append(cloud + rng.uniform(-1.5, 1.5, size=3))
+    model = model_of(tmp_path, bodies)
+    g = posed_geometry(model)
+    pose(model, State.initial(model), g)
+    cube = slice(model.shape_face_start[0], model.shape_face_start[1])
+    assert np.allclose(model.shape_inradius[:2], 0.5)
+    assert np.all(model.shape_inradius > 0) and np.all(model.shape_inradius < model.shape_radius)
+    assert g.face_offset[cube].size == 6
+    dist = narrowphase.scratch(model)[0]
+    zero = np.zeros(3)
+    skipped = 0
+    for sa, sb in itertools.permutations(range(len(bodies)), 2):
+        for shift in (zero, rng.uniform(-0.3, 0.3, size=3)):
+            f0, f1 = model.shape_face_start[sa], model.shape_face_start[sa + 1]
+            v0, v1 = model.shape_vertex_start[sb], model.shape_vertex_start[sb + 1]
+            table = ((g.vertex[v0:v1] + shift) @ g.face_normal[f0:f1].T - g.face_offset[f0:f1])
+            lowest = table.min(axis=0)
+            alert = 10.0
+            dist[:] = 0.0
+            sep, face = narrowphase._plane_distances(g, sa, sb, zero, shift, alert, dist)
+            skipped += int(np.isnan(dist[0, :f1 - f0]).sum())
+            assert sep == pytest.approx(lowest.max(), abs=1e-12) and face == f0 + np.argmax(lowest)
+            narrowphase._fill_skipped(g, sa, sb, zero, shift, dist)
+            assert np.allclose(dist[:v1 - v0, :f1 - f0], table, rtol=0.0, atol=1e-12)
+    assert skipped > 0
+
+
 # --------------------------------------------------------------------------- broad phase
 
 def brute_force_pairs(centers, radius, shape_body, moving, lx, ly, periodic, margin):
