@@ -20,7 +20,11 @@ One pair kernel, :func:`collide_shapes`, in three stages:
 The edge axes (the costly part) are tried only when the face contact does not already prove
 that no edge can win: a clipped point at gap g >= 0 bounds every separation by g, so when the
 smallest gap equals the face separation the face contact stands (the common case of touching
-Voronoi neighbours; about 2x faster per contact pair).
+Voronoi neighbours; about 2x faster per contact pair). The face axes of each shape are taken
+from the plane with the other's centroid farthest in front, and a plane whose bound on the
+separation (that distance less the other's inradius) is below the best is skipped, its distances
+computed only if the edges need them (the same result; on a sheared 2,000-grain sample the
+serial narrow phase 11% faster, separated pairs 18%).
 
 Normals point from shape a to shape b; a negative gap is an overlap. No allocation: the caller
 passes scratch buffers (:func:`scratch`). Two loop kernels: :func:`detect_contacts` (serial, the
