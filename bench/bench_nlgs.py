@@ -28,7 +28,7 @@ Times are CPU seconds of the solve only (the machine is shared: process time is 
 solver itself used; our kernels are compiled beforehand; Siconos's time is taken around
 ``fc3d_nsgs`` inside its process). A solve under SHORT = 0.1 s is timed in batches of identical
 solves from prepared inputs, on both sides (``best_of``); ours are called through their
-compiled entry points (``solver.jit.compiled_entry``: no numba type dispatch, ~0.8 us a call),
+compiled entry points (``solver.jit.compiled_entry``: no numba type dispatch, ~0.4 us a call),
 as Siconos's C function is through its SWIG wrapper.
 """
 import argparse

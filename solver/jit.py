@@ -21,11 +21,12 @@ def compiled_entry(kernel, *args):
     """The compiled code of ``kernel`` (a ``jit`` function) for the types of ``args``, called
     with no per-call type dispatch.
 
-    Numba's dispatcher types every argument of every call (about 0.8 us for the 16 arguments of
-    ``solve_nlgs_assembled``: most of the time of a one-contact solve); its compiled entry point
-    converts them directly. For loops over many small problems, e.g. timing a solver against a C
-    library's call. Every call must pass arguments of exactly the types of ``args`` (arrays of
-    the same dtype, dimensions and layout): the entry point does not check them.
+    Numba's dispatcher types every argument of every call before converting it: an empty
+    function of ``solve_nlgs_assembled``'s 16 arguments costs ~1.0 us a call through it, ~0.6 us
+    through its compiled entry point, which only converts them (a one-contact solve is ~1.3 us).
+    For loops over many small problems, e.g. timing a solver against a C library's call. Every
+    call must pass arguments of exactly the types of ``args`` (arrays of the same dtype,
+    dimensions and layout): the entry point does not check them.
     """
     signature = tuple(numba.typeof(value) for value in args)
     kernel.compile(signature)

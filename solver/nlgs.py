@@ -1489,15 +1489,15 @@ def solve_nlgs_assembled(row_ptr, block_col, blocks, q, mu, r, tol, max_sweeps, 
     reference_sweep = 0
     first_relaxation = relaxation
     recoveries = 0
-    # allocated when first needed (empty views until then)
-    unset = r[:0]
+    # allocated when first needed (empty views of the set-up's array until then)
+    unset = local[:0].reshape((0, 3))
     r_best = unset
     r_segment = unset
     move = unset
     residual = acc[:0]
     no_cohesion = residual
     drift_state = residual
-    snaps = unset.reshape((0, n_c, 3))
+    snaps = local[:0].reshape((0, n_c, 3))
     jumps = 0
     while sweeps < max_sweeps:
         _next_order(order, sweeps, ordering)

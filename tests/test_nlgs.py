@@ -346,6 +346,12 @@ def test_assembled_path_compiled_entry_and_absent_diagonal_block():
     assert np.array_equal(results[0][0], results[1][0]) and results[0][1:] == results[1][1:]
     assert np.abs(results[0][0]).max() > 0.0
     assert compiled_entry(solve_nlgs_assembled, *args) is call
+    # strided q and r (another specialisation): the same iterates
+    q_wide, r_wide = np.zeros((n_c, 6)), np.zeros((n_c, 6))
+    q_wide[:, ::2] = q
+    sweeps, error = solve_nlgs_assembled(*full, q_wide[:, ::2], problem["mu"], r_wide[:, ::2],
+                                         0.0, 9, 1.0, 1, 0, 0, 0, True)
+    assert np.array_equal(r_wide[:, ::2], results[0][0]) and error == results[0][1]
 
 # ------------------------------------------------------------------ local solver
 
