@@ -403,7 +403,7 @@ def has_point_form(body):
     if not rigid:
         return False
     return _point_rows(body.body_a, body.body_b, body.Ha, body.Hb, bodies, body.w, body.mu,
-                       np.zeros(body.mu.size))[1]
+                       np.zeros(body.mu.size), np.arange(body.mu.size))[1]
 
 
 def _rate(value):

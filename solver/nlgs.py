@@ -80,8 +80,8 @@ from solver.local import natural_map_residual, project_cone, solve_local_coulomb
 
 
 @jit(inline="always")
-def _mass_times_h(body, H, inv_mass, c, rows, offset):
-    """rows[c, offset : offset + 18] = inv_mass[body] @ H[c] (6x3 row-major), left as it is
+def _mass_times_h(body, H, inv_mass, c, rows, p, offset):
+    """rows[p, offset : offset + 18] = inv_mass[body] @ H[c] (6x3 row-major), left as it is
     (zero) when body = -1."""
     if body < 0:
         return
@@ -90,7 +90,7 @@ def _mass_times_h(body, H, inv_mass, c, rows, offset):
             acc = 0.0
             for j in range(6):
                 acc += inv_mass[body, i, j] * H[c, j, k]
-            rows[c, offset + 3 * i + k] = acc
+            rows[p, offset + 3 * i + k] = acc
 
 
 @jit
@@ -99,7 +99,7 @@ def _generalised_inverse_mass_times_h(body, H, inv_mass):
     n_c = H.shape[0]
     out = np.zeros((n_c, 18))
     for c in range(n_c):
-        _mass_times_h(body[c], H, inv_mass, c, out, 0)
+        _mass_times_h(body[c], H, inv_mass, c, out, c, 0)
     return out.reshape((n_c, 6, 3))
 
 
@@ -279,42 +279,43 @@ POINT_FORM_TOLERANCE = 1e-12
 
 
 @jit
-def _generic_rows(body_a, body_b, Ha, Hb, inv_mass, w, mu, cohesion):
+def _generic_rows(body_a, body_b, Ha, Hb, inv_mass, w, mu, cohesion, order):
     """(n_c, GENERIC_WIDTH) float64 rows of the generic layout, in one pass: H and M^-1 H of
     both sides, W_cc = H_c^T M^-1 H_c (symmetrised: rounding makes W[i, k] and W[k, i] differ
     in the last bits) and its (pseudo-)inverse."""
     n_c = Ha.shape[0]
     rows = np.zeros((n_c, GENERIC_WIDTH))
     W = np.empty((3, 3))
-    for c in range(n_c):
+    for p in range(n_c):
+        c = order[p]
         for k in range(3):
-            rows[c, ROW_OFFSET + k] = w[c, k]
-        rows[c, ROW_MU] = mu[c]
-        rows[c, ROW_COHESION] = cohesion[c]
+            rows[p, ROW_OFFSET + k] = w[c, k]
+        rows[p, ROW_MU] = mu[c]
+        rows[p, ROW_COHESION] = cohesion[c]
         for j in range(6):
             for k in range(3):
-                rows[c, GENERIC_HA + 3 * j + k] = Ha[c, j, k]
-                rows[c, GENERIC_HB + 3 * j + k] = Hb[c, j, k]
+                rows[p, GENERIC_HA + 3 * j + k] = Ha[c, j, k]
+                rows[p, GENERIC_HB + 3 * j + k] = Hb[c, j, k]
         a = body_a[c]
         b = body_b[c]
-        _mass_times_h(a, Ha, inv_mass, c, rows, GENERIC_MHA)
-        _mass_times_h(b, Hb, inv_mass, c, rows, GENERIC_MHB)
+        _mass_times_h(a, Ha, inv_mass, c, rows, p, GENERIC_MHA)
+        _mass_times_h(b, Hb, inv_mass, c, rows, p, GENERIC_MHB)
         for i in range(3):
             for k in range(3):
                 acc = 0.0
                 for j in range(6):
                     if a >= 0:
-                        acc += Ha[c, j, i] * rows[c, GENERIC_MHA + 3 * j + k]
+                        acc += Ha[c, j, i] * rows[p, GENERIC_MHA + 3 * j + k]
                     if b >= 0:
-                        acc += Hb[c, j, i] * rows[c, GENERIC_MHB + 3 * j + k]
+                        acc += Hb[c, j, i] * rows[p, GENERIC_MHB + 3 * j + k]
                     if a >= 0 and a == b:
-                        acc += (Ha[c, j, i] * rows[c, GENERIC_MHB + 3 * j + k]
-                                + Hb[c, j, i] * rows[c, GENERIC_MHA + 3 * j + k])
+                        acc += (Ha[c, j, i] * rows[p, GENERIC_MHB + 3 * j + k]
+                                + Hb[c, j, i] * rows[p, GENERIC_MHA + 3 * j + k])
                 W[i, k] = acc
-        singular = _store_local_block(rows, c, ROW_W, W[0, 0], 0.5 * (W[0, 1] + W[1, 0]),
+        singular = _store_local_block(rows, p, ROW_W, W[0, 0], 0.5 * (W[0, 1] + W[1, 0]),
                                       0.5 * (W[0, 2] + W[2, 0]), W[1, 1],
                                       0.5 * (W[1, 2] + W[2, 1]), W[2, 2])
-        rows[c, ROW_SINGULAR] = 1.0 if singular else 0.0
+        rows[p, ROW_SINGULAR] = 1.0 if singular else 0.0
     return rows
 
 
@@ -324,17 +325,54 @@ def _rigid_bodies(inv_mass):
     (translational block diagonal, no translation-rotation coupling, as for a body whose
     reference point is its centre of mass, blocked dofs included); the extra last row is the
     massless "no body". (empty, False) otherwise."""
-    n_b = inv_mass.shape[0]
-    bodies = np.zeros((n_b + 1, BODY_WIDTH))
-    for b in range(n_b):
+    return _rigid_body_table(inv_mass, np.arange(inv_mass.shape[0]))
+
+
+@jit
+def _rigid_body_table(inv_mass, touched):
+    """``_rigid_bodies`` of the bodies ``touched`` alone: row s of the table is body
+    touched[s], row touched.size the massless "no body"."""
+    n_t = touched.shape[0]
+    bodies = np.zeros((n_t + 1, BODY_WIDTH))
+    for s in range(n_t):
+        b = touched[s]
         for i in range(3):
             for j in range(3):
                 if inv_mass[b, i, 3 + j] != 0.0 or inv_mass[b, 3 + i, j] != 0.0 or \
                         (i != j and inv_mass[b, i, j] != 0.0):
                     return np.zeros((0, BODY_WIDTH)), False
-                bodies[b, 3 + 3 * i + j] = inv_mass[b, 3 + i, 3 + j]
-            bodies[b, i] = inv_mass[b, i, i]
+                bodies[s, 3 + 3 * i + j] = inv_mass[b, 3 + i, 3 + j]
+            bodies[s, i] = inv_mass[b, i, i]
     return bodies, True
+
+
+@jit
+def _touched_bodies(body_a, body_b, n_b):
+    """(touched, slot_a, slot_b): the bodies some contact touches, ascending, and each contact's
+    sides as positions in that list (-1: no body). A body no contact touches keeps v_free
+    through the solve: the solve's arrays and passes over bodies leave it out (FCLIB's
+    Spheres-i099: 393 bodies of 2,000)."""
+    slot = np.full(n_b, -1, dtype=np.int64)
+    for c in range(body_a.shape[0]):
+        if body_a[c] >= 0:
+            slot[body_a[c]] = 0
+        if body_b[c] >= 0:
+            slot[body_b[c]] = 0
+    n_t = 0
+    for b in range(n_b):
+        if slot[b] == 0:
+            slot[b] = n_t
+            n_t += 1
+    touched = np.empty(n_t, dtype=np.int64)
+    for b in range(n_b):
+        if slot[b] >= 0:
+            touched[slot[b]] = b
+    slot_a = np.empty(body_a.shape[0], dtype=np.int64)
+    slot_b = np.empty(body_a.shape[0], dtype=np.int64)
+    for c in range(body_a.shape[0]):
+        slot_a[c] = slot[body_a[c]] if body_a[c] >= 0 else -1
+        slot_b[c] = slot[body_b[c]] if body_b[c] >= 0 else -1
+    return touched, slot_a, slot_b
 
 
 @jit(inline="always")
@@ -382,7 +420,7 @@ def _add_point_mobility(bodies, body, l0, l1, l2, translation, K, T):
 
 
 @jit
-def _point_rows(body_a, body_b, Ha, Hb, bodies, w, mu, cohesion):
+def _point_rows(body_a, body_b, Ha, Hb, bodies, w, mu, cohesion, order):
     """(n_c, POINT_WIDTH) float64 rows of the point layout and True when every contact is a
     point contact: Hb = [F; skew(l_b) F], Ha = -[F; skew(l_a) F] (as solver.step builds a point
     contact) with F orthonormal; (empty, False) at the first contact that is not.
@@ -395,13 +433,14 @@ def _point_rows(body_a, body_b, Ha, Hb, bodies, w, mu, cohesion):
     S = np.empty((3, 3))
     K = np.empty((3, 3))
     KF = np.empty((3, 3))
-    for c in range(n_c):
+    for p in range(n_c):
+        c = order[p]
         for k in range(3):
-            rows[c, ROW_OFFSET + k] = w[c, k]
-        rows[c, ROW_MU] = mu[c]
-        rows[c, ROW_COHESION] = cohesion[c]
+            rows[p, ROW_OFFSET + k] = w[c, k]
+        rows[p, ROW_MU] = mu[c]
+        rows[p, ROW_COHESION] = cohesion[c]
         for k in range(6):
-            rows[c, POINT_LEVER_A + k] = 0.0
+            rows[p, POINT_LEVER_A + k] = 0.0
         a = body_a[c]
         b = body_b[c]
         if b >= 0:
@@ -416,7 +455,7 @@ def _point_rows(body_a, body_b, Ha, Hb, bodies, w, mu, cohesion):
                     dot = F[0, i] * F[0, j] + F[1, i] * F[1, j] + F[2, i] * F[2, j]
                     if abs(dot - (1.0 if i == j else 0.0)) > POINT_FORM_TOLERANCE:
                         return np.zeros((0, POINT_WIDTH)), False
-                rows[c, POINT_FRAME + 3 * i + j] = F[i, j]
+                rows[p, POINT_FRAME + 3 * i + j] = F[i, j]
                 if a >= 0 and b >= 0 and Ha[c, i, j] != -F[i, j]:
                     return np.zeros((0, POINT_WIDTH)), False
         K[:, :] = 0.0
@@ -425,16 +464,16 @@ def _point_rows(body_a, body_b, Ha, Hb, bodies, w, mu, cohesion):
             ok, la0, la1, la2 = _lever_arm(F, Ha[c, 3:, :], -1.0, S)
             if not ok:
                 return np.zeros((0, POINT_WIDTH)), False
-            rows[c, POINT_LEVER_A] = la0
-            rows[c, POINT_LEVER_A + 1] = la1
-            rows[c, POINT_LEVER_A + 2] = la2
+            rows[p, POINT_LEVER_A] = la0
+            rows[p, POINT_LEVER_A + 1] = la1
+            rows[p, POINT_LEVER_A + 2] = la2
         if b >= 0:
             ok, lb0, lb1, lb2 = _lever_arm(F, Hb[c, 3:, :], 1.0, S)
             if not ok:
                 return np.zeros((0, POINT_WIDTH)), False
-            rows[c, POINT_LEVER_B] = lb0
-            rows[c, POINT_LEVER_B + 1] = lb1
-            rows[c, POINT_LEVER_B + 2] = lb2
+            rows[p, POINT_LEVER_B] = lb0
+            rows[p, POINT_LEVER_B + 1] = lb1
+            rows[p, POINT_LEVER_B + 2] = lb2
         if a >= 0 and a == b:
             # both points on one body: the translations cancel, the rotation acts on l_b - l_a
             _add_point_mobility(bodies, b, lb0 - la0, lb1 - la1, lb2 - la2, False, K, S)
@@ -456,8 +495,8 @@ def _point_rows(body_a, body_b, Ha, Hb, bodies, w, mu, cohesion):
                      + F[0, 2] * KF[0, 0] + F[1, 2] * KF[1, 0] + F[2, 2] * KF[2, 0])
         w12 = 0.5 * (F[0, 1] * KF[0, 2] + F[1, 1] * KF[1, 2] + F[2, 1] * KF[2, 2]
                      + F[0, 2] * KF[0, 1] + F[1, 2] * KF[1, 1] + F[2, 2] * KF[2, 1])
-        singular = _store_local_block(rows, c, ROW_W, w00, w01, w02, w11, w12, w22)
-        rows[c, ROW_SINGULAR] = 1.0 if singular else 0.0
+        singular = _store_local_block(rows, p, ROW_W, w00, w01, w02, w11, w12, w22)
+        rows[p, ROW_SINGULAR] = 1.0 if singular else 0.0
     return rows, True
 
 
@@ -1084,41 +1123,55 @@ def _check_interval(check_every, sweeps):
     return max(1, sweeps // 16)
 
 
-PREDICT_SHARE = 0.8
-PREDICT_REACH = 4.0
 PREDICT_UNTIL = 64
 PREDICT_SPLIT = 8
 
 
 @jit
 def _predicted_interval(check_every, sweeps, error, last_error, last_sweeps, tol):
-    """``_check_interval``, lengthened while the error falls: at the rate of the last two
-    checks the tolerance is ``needed`` sweeps away; the next check comes after PREDICT_SHARE of
-    them, but never later than half the sweeps done so far, and only while ``needed`` is
-    within PREDICT_REACH times the sweeps done (on a plateau the rate says nothing of when the
-    error will drop), and only in the first PREDICT_UNTIL sweeps, where the fixed schedule
-    checks after every sweep or two (Spheres-i099 reaches 1e-4 in 17 sweeps: 11 checks instead
-    of 17); later the fixed schedule's checks cost under 4% and their times steer the adaptive
-    relaxation (``_adapt_relaxation``), which a longer reach would move (spheres-in-a-box's
-    median sweeps to 1e-6 over eight orderings: 4,149 fixed, 5,201 predicted throughout,
-    4,147 predicted in the first 64 sweeps). After them the prediction only shortens the
-    interval that would carry the error past the tolerance: the check comes one sweep after
-    the predicted crossing (not sooner than 1/PREDICT_SPLIT of the fixed interval) instead of
-    up to 1/16 of the sweeps done later. Matrix-free path only."""
+    """``_check_interval``, shortened where the error's rate says the tolerance comes sooner:
+    from PREDICT_UNTIL sweeps on (before, ``_check_due`` holds the checks back instead), at the
+    rate of the last two checks the tolerance is ``needed`` sweeps away, and when that falls
+    within the fixed interval the check comes one sweep after the predicted crossing (not sooner
+    than 1/PREDICT_SPLIT of the fixed interval) instead of up to 1/16 of the sweeps done later.
+    The fixed schedule's checks cost under 4% there and their times steer the adaptive
+    relaxation (``_adapt_relaxation``), which a longer interval would move (spheres-in-a-box's
+    median sweeps to 1e-6 over eight orderings at e86377f: 4,149 fixed, 5,201 lengthened by
+    the rate throughout). Matrix-free path only."""
     base = _check_interval(check_every, sweeps)
-    if check_every > 0 or not last_error > error > tol or sweeps <= last_sweeps:
+    if check_every > 0 or sweeps < PREDICT_UNTIL or not last_error > error > tol or \
+            sweeps <= last_sweeps:
         return base
     rate = math.log(error / last_error) / (sweeps - last_sweeps)
     needed = math.log(tol / error) / rate
-    if sweeps >= PREDICT_UNTIL:
-        # a rate that keeps slowing costs a few checks of half a sweep each
-        if needed < base:
-            return max(base // PREDICT_SPLIT, int(needed) + 1, 1)
-        return base
-    if needed > PREDICT_REACH * sweeps:
-        # a plateau, or the tolerance far off: the fixed schedule
-        return base
-    return max(base, min(int(PREDICT_SHARE * needed), sweeps // 2))
+    # a rate that keeps slowing costs a few checks of half a sweep each
+    if needed < base:
+        return max(base // PREDICT_SPLIT, int(needed) + 1, 1)
+    return base
+
+
+# The early natural-map checks follow the sweep's own relative change (free: the sweep's
+# running sums). In the first PREDICT_UNTIL sweeps, under the adaptive schedule, a check due by
+# ``_check_interval`` waits until a sweep's 'quad' change is within CHECK_GATE times the
+# tolerance. The natural-map error stayed within 0.15-2.4 times that change over the first 300
+# sweeps of the FCLIB global problems (at least 0.2 in the first 64: Box_Stacks, Spheres-i099,
+# spheres-in-a-box; ordering 4, Anderson), so a check the gate holds back would have failed.
+# A wrong hold (the error below the tolerance while the change is above CHECK_GATE times it)
+# costs at most the sweeps up to PREDICT_UNTIL; at worst (a change below the gate and an error
+# far above the tolerance, e.g. at rounding level) the checks are the fixed schedule's.
+CHECK_GATE = 4.0
+
+
+@jit
+def _check_due(check_every, sweeps, next_check, sum_dr, sum_r, tol):
+    """True when a natural-map check comes after this sweep (``CHECK_GATE``; from
+    PREDICT_UNTIL on, or with a fixed ``check_every``, at ``next_check``)."""
+    if sweeps < next_check:
+        return False
+    if check_every > 0 or sweeps >= PREDICT_UNTIL:
+        return True
+    limit = CHECK_GATE * tol
+    return sum_dr <= limit * limit * sum_r
 
 
 NORM_QUAD, NORM_NATURAL, NORM_MAXM = 0, 1, 2
@@ -1169,36 +1222,40 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
     n_c = Ha.shape[0]
     if n_c == 0:
         return 0, 0.0
-    n_b = inv_mass.shape[0]
+    # the solve's body rows: the touched bodies alone, in ascending order
+    touched, slot_a, slot_b = _touched_bodies(body_a, body_b, inv_mass.shape[0])
+    n_b = touched.shape[0]
     point = False
+    if ordering == ORDER_PERMUTED:
+        # the rows themselves are built permuted: the sweep still reads memory in sequence
+        np.random.seed(seed)
+        permutation = np.random.permutation(n_c)
+    else:
+        permutation = np.arange(n_c)
     bodies = np.zeros((0, BODY_WIDTH))
     rows = np.zeros((0, POINT_WIDTH))
     if point_form:
-        bodies, point = _rigid_bodies(inv_mass)
+        bodies, point = _rigid_body_table(inv_mass, touched)
         if point:
-            rows, point = _point_rows(body_a, body_b, Ha, Hb, bodies, w, mu, cohesion)
+            rows, point = _point_rows(slot_a, slot_b, Ha, Hb, bodies, w, mu, cohesion,
+                                      permutation)
     if point:
         # the massless row n_b of v_work stands for "no body": the sweep never branches on it
         none = n_b
     else:
         none = -1
-        rows = _generic_rows(body_a, body_b, Ha, Hb, inv_mass, w, mu, cohesion)
+        rows = _generic_rows(body_a, body_b, Ha, Hb, inv_mass, w, mu, cohesion, permutation)
     v_work = np.zeros((n_b + 1, 6))
-    v_work[:n_b] = v
-    ia = np.where(body_a >= 0, body_a, none)
-    ib = np.where(body_b >= 0, body_b, none)
+    for s in range(n_b):
+        v_work[s] = v[touched[s]]
+    ia = np.empty(n_c, dtype=np.int64)
+    ib = np.empty(n_c, dtype=np.int64)
     r_work = np.empty((n_c, 3))
-    if ordering == ORDER_PERMUTED:
-        # the rows themselves are permuted: the sweep still reads memory in sequence
-        np.random.seed(seed)
-        permutation = np.random.permutation(n_c)
-        rows = rows[permutation]
-        ia = ia[permutation]
-        ib = ib[permutation]
-        r_work[:] = r[permutation]
-    else:
-        permutation = np.arange(n_c)
-        r_work[:] = r
+    for p in range(n_c):
+        c = permutation[p]
+        ia[p] = slot_a[c] if slot_a[c] >= 0 else none
+        ib[p] = slot_b[c] if slot_b[c] >= 0 else none
+        r_work[p] = r[c]
     sum_q = 0.0
     if norm_kind == NORM_NATURAL:
         zero = np.zeros((n_c, 3))
@@ -1262,7 +1319,8 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
                 if idle_count(idle) == 0 or sweeps == max_sweeps:
                     break
                 idle[:] = 0
-        elif sweeps >= next_check or sweeps == max_sweeps:
+        elif _check_due(check_every, sweeps, next_check, sum_dr, sum_r, tol) or \
+                sweeps == max_sweeps:
             sum_f, sum_u, sum_rr = _rows_natural_map_sums(point, rows, v_work, ia, ib, r_work)
             checks += 1
             error = _relative_error(sum_f, sum_q, sum_u, sum_rr)
@@ -1311,7 +1369,8 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
         if norm_kind == NORM_NATURAL:
             sum_f, sum_u, sum_rr = _rows_natural_map_sums(point, rows, v_work, ia, ib, r_work)
             error = _relative_error(sum_f, sum_q, sum_u, sum_rr)
-    v[:] = v_work[:n_b]
+    for s in range(n_b):
+        v[touched[s]] = v_work[s]
     r[permutation] = r_work
     if stats is not None:
         stats[0] = updates

@@ -336,11 +336,12 @@ def test_drift_extrapolation_solves_the_hyperstatic_problems_where_nsgs_crawls(n
     assert code == 0 and error <= 1e-6 and sweeps <= 10000
 
 
-def test_predicted_early_checks_stop_as_checking_every_sweep_does_with_fewer_checks():
+def test_gated_early_checks_stop_as_checking_every_sweep_does_with_fewer_checks():
     """Spheres-i099 reaches 1e-4 in 17 sweeps (random order, Anderson): checking after every
-    sweep costs 17 checks; the predicted schedule (``solver.nlgs._predicted_interval``) stops
-    within two sweeps of it with at most two thirds of the checks, on an answer that meets the
-    tolerance."""
+    sweep costs 17 checks; the adaptive schedule, its early checks held back by the sweep's
+    change (``solver.nlgs._check_due``), stops within two sweeps of it with at most a third of
+    the checks (3 since the gate; 11 with the rate predictions before it), on an answer that
+    meets the tolerance."""
     problem = read_problem(DATA / "Spheres-i099-356-679.hdf5")
     body = body_form(problem)
     W, q, mu = reference_local(DATA / "Spheres-i099-356-679.hdf5")
@@ -357,7 +358,7 @@ def test_predicted_early_checks_stop_as_checking_every_sweep_does_with_fewer_che
     (every, every_checks), (predicted, predicted_checks) = runs[1], runs[0]
     assert every_checks == every
     assert every <= predicted <= every + 2, runs
-    assert predicted_checks <= 2 * every // 3, runs
+    assert predicted_checks <= every // 3, runs
 
 
 def test_anderson_keeps_the_relaxation_where_the_error_stalls():

@@ -8,8 +8,9 @@ import pytest
 
 from solver.jit import compiled_entry
 from solver.local import solve_local_coulomb, symmetric_inverse
-from solver.nlgs import (DRIFT_OVERSHOOT, DRIFT_STRIDE, PREDICT_UNTIL, _check_interval, _cone_exit,
-                         _drift_step, _point_rows, _predicted_interval, _rigid_bodies,
+from solver.nlgs import (CHECK_GATE, DRIFT_OVERSHOOT, DRIFT_STRIDE, PREDICT_UNTIL, _check_due,
+                         _check_interval, _cone_exit, _drift_step, _point_rows,
+                         _predicted_interval, _rigid_bodies,
                          natural_map_error, solve_nlgs, solve_nlgs_assembled)
 
 GRAVITY = 9.81
@@ -535,7 +536,7 @@ def test_point_rows_are_used_only_for_point_contacts_between_rigid_bodies():
     assert rigid
     args = (problem["body_a"], problem["body_b"], problem["Ha"], problem["Hb"], bodies,
             problem["w"], problem["mu"], problem["cohesion"])
-    rows, point = _point_rows(*args)
+    rows, point = _point_rows(*args, np.arange(problem["mu"].size))
     assert point
     # a lever arm recovered from H: row 3 of Hb is (l x F[:, k])_x = l_y F_zk - l_z F_yk
     k = 4
@@ -543,7 +544,7 @@ def test_point_rows_are_used_only_for_point_contacts_between_rigid_bodies():
     frame = problem["Hb"][k, :3]
     assert np.allclose(problem["Hb"][k, 3:], np.cross(lever, frame.T).T, atol=1e-13)
     problem["Hb"][k, 3, 0] += 1e-6  # no longer a point contact
-    assert not _point_rows(*args)[1]
+    assert not _point_rows(*args, np.arange(problem["mu"].size))[1]
     full = problem["inv_mass"].copy()
     full[1, 0, 4] = full[1, 4, 0] = 0.01  # translation-rotation coupling
     assert not _rigid_bodies(full)[1]
@@ -559,19 +560,22 @@ def test_point_rows_hold_the_delassus_blocks_of_the_dense_problem():
     n_c = problem["mu"].size
     W = dense_delassus(problem, 7)[2]
     bodies, _ = _rigid_bodies(problem["inv_mass"])
+    # the rows built in a given order: row p holds contact order[p]
+    order = np.random.default_rng(3).permutation(n_c)
     rows, point = _point_rows(problem["body_a"], problem["body_b"], problem["Ha"],
                               problem["Hb"], bodies, problem["w"], problem["mu"],
-                              problem["cohesion"])
+                              problem["cohesion"], order)
     assert point
     upper = np.triu_indices(3)
-    for c in range(n_c):
+    for p, c in enumerate(order):
         block = W[3 * c:3 * c + 3, 3 * c:3 * c + 3]
-        assert np.allclose(rows[c, 6:12], block[upper], rtol=1e-12,
+        assert np.allclose(rows[p, 6:12], block[upper], rtol=1e-12,
                            atol=1e-14 * abs(block).max())
+        assert np.array_equal(rows[p, :3], problem["w"][c])
         inverse = np.zeros((3, 3))
-        inverse[upper] = rows[c, 12:18]
+        inverse[upper] = rows[p, 12:18]
         inverse = inverse + np.triu(inverse, 1).T
-        singular = rows[c, 5] != 0.0
+        singular = rows[p, 5] != 0.0
         # body 0 alone moves in x and y only; a rotation alone cannot move two points of one
         # body apart along l_b - l_a
         on_blocked = problem["body_a"][c] < 0 and problem["body_b"][c] == 0
@@ -605,6 +609,45 @@ def test_point_rows_give_the_generic_iterates_and_the_dense_solution(seed, order
     u = (W @ r.ravel() + q).reshape(-1, 3)
     assert np.linalg.norm(natural_residual_numpy(r_shift, u, problem["mu"])) <= 1e-12 * max(
         np.linalg.norm(q), np.linalg.norm(r_shift), np.linalg.norm(u))
+
+
+@pytest.mark.parametrize("point_form", [True, False])
+def test_bodies_no_contact_touches_keep_v_free_and_change_nothing(point_form):
+    """A solve runs on the bodies its contacts touch: interleaving bodies no contact touches
+    (a free one, a massless one) leaves them at v_free and every other bit as it was, with
+    Anderson acceleration and the permuted ordering."""
+    problem, H, inv_mass, W, v_free, q = rigid_point_problem(25)
+    n_body = v_free.shape[0]
+    results = []
+    for extra in (False, True):
+        p = {k: (x.copy() if isinstance(x, np.ndarray) else x) for k, x in problem.items()}
+        v = v_free.copy()
+        if extra:
+            # body k of the problem becomes body 3 k + 1; bodies 3 k and 3 k + 2 are untouched
+            index = 3 * np.arange(n_body) + 1
+            big = np.zeros((3 * n_body + 1, 6, 6))
+            big[index] = p["inv_mass"]
+            big[0::3] = np.eye(6)
+            p["inv_mass"] = big
+            v = np.random.default_rng(4).normal(size=(3 * n_body + 1, 6))
+            v_untouched = v.copy()
+            v[index] = v_free
+            for side in ("body_a", "body_b"):
+                p[side] = np.where(p[side] >= 0, index[p[side]], -1)
+        stats = np.zeros(2, dtype=np.int64)
+        sweeps, error = solve_nlgs(p["body_a"], p["body_b"], p["Ha"], p["Hb"], p["inv_mass"],
+                                   v, p["w"], p["mu"], p["cohesion"], p["r"], 1e-10, 5000, 1.0,
+                                   1, 4, 0, 3, True, 2, point_form, stats)
+        assert error <= 1e-10
+        if extra:
+            untouched = np.ones(3 * n_body + 1, dtype=bool)
+            untouched[index] = False
+            assert np.array_equal(v[untouched], v_untouched[untouched])
+            v = v[index]
+        results.append((sweeps, error, p["r"], v))
+    assert results[0][:2] == results[1][:2]
+    assert np.array_equal(results[0][2], results[1][2])
+    assert np.array_equal(results[0][3], results[1][3])
 
 
 def maxm_numpy(W, r_before, r_after):
@@ -755,18 +798,32 @@ def test_extrapolation_leaves_a_solve_without_drift_unchanged():
     np.testing.assert_array_equal(results[0][2], results[1][2])
 
 
-def test_predicted_check_interval_follows_the_rate_early_and_the_fixed_schedule_after():
-    # error 1e-2 at sweep 10, 1e-3 at sweep 20: 1e-6 is 30 sweeps away at that rate; 0.8 of
-    # them is 24, capped at half the sweeps done (10)
-    assert _predicted_interval(0, 20, 1e-3, 1e-2, 10, 1e-6) == 10
-    # 1e-4 is 10 sweeps away: 0.8 of them
-    assert _predicted_interval(0, 20, 1e-3, 1e-2, 10, 1e-4) == 8
-    # a plateau (the tolerance 1,000 sweeps away at that rate): the fixed schedule
-    assert _predicted_interval(0, 20, 0.99e-3, 1e-3, 10, 1e-6) == _check_interval(0, 20)
-    # a rising error, a fixed check_every, or past the early sweeps: the fixed schedule
-    assert _predicted_interval(0, 20, 2e-3, 1e-3, 10, 1e-6) == _check_interval(0, 20)
-    assert _predicted_interval(3, 20, 1e-3, 1e-2, 10, 1e-6) == 3
-    assert _predicted_interval(0, 64, 1e-3, 1e-2, 54, 1e-6) == _check_interval(0, 64)
+def test_predicted_check_interval_is_fixed_early_and_shortened_near_a_late_crossing():
+    # early, or a fixed check_every: the fixed schedule (the gate of _check_due decides)
+    assert _predicted_interval(0, 20, 1e-3, 1e-2, 10, 1e-4) == _check_interval(0, 20)
+    assert _predicted_interval(3, 200, 1e-5, 1e-4, 100, 2e-5) == 3
+    # sweep 200, error 1e-4 at sweep 100 and 1e-5 now: 2e-6 is 70 sweeps away, past the fixed
+    # interval (12); 5e-6 is 30.1 sweeps away, past it too; 8e-6 is 9.7 away: one sweep after
+    assert _predicted_interval(0, 200, 1e-5, 1e-4, 100, 2e-6) == _check_interval(0, 200) == 12
+    assert _predicted_interval(0, 200, 1e-5, 1e-4, 100, 5e-6) == 12
+    assert _predicted_interval(0, 200, 1e-5, 1e-4, 100, 8e-6) == 10
+    # never sooner than 1/8 of the fixed interval; a rising error: the fixed schedule
+    assert _predicted_interval(0, 200, 1e-5, 1e-4, 100, 9.99e-6) == 1
+    assert _predicted_interval(0, 1600, 1e-5, 1e-4, 1500, 9.99e-6) == 100 // 8
+    assert _predicted_interval(0, 200, 2e-5, 1e-5, 100, 1e-6) == 12
+
+
+def test_early_checks_wait_for_a_change_within_the_gate():
+    """In the first PREDICT_UNTIL sweeps a due check waits while the sweep's relative change
+    is above CHECK_GATE times the tolerance; with a fixed check_every, or later, it does not."""
+    tol = 1e-4
+    limit2 = (CHECK_GATE * tol) ** 2
+    assert not _check_due(0, 10, 10, 1.01 * limit2, 1.0, tol)
+    assert _check_due(0, 10, 10, 0.99 * limit2, 1.0, tol)
+    assert not _check_due(0, 10, 11, 0.0, 1.0, tol)  # not due yet
+    assert _check_due(5, 10, 10, 1.0, 1.0, tol)
+    assert _check_due(0, PREDICT_UNTIL, PREDICT_UNTIL, 1.0, 1.0, tol)
+    assert _check_due(0, 3, 3, 0.0, 0.0, tol)  # nothing moved, nothing carried: check
 
 
 def test_anderson_keeps_the_body_velocities_those_of_the_impulses():
