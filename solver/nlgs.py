@@ -1123,52 +1123,69 @@ def _check_interval(check_every, sweeps):
     return max(1, sweeps // 16)
 
 
+PREDICT_SHARE = 0.8
+PREDICT_REACH = 4.0
 PREDICT_UNTIL = 64
 PREDICT_SPLIT = 8
 
 
 @jit
-def _predicted_interval(check_every, sweeps, error, last_error, last_sweeps, tol):
-    """``_check_interval``, shortened where the error's rate says the tolerance comes sooner:
-    from PREDICT_UNTIL sweeps on (before, ``_check_due`` holds the checks back instead), at the
-    rate of the last two checks the tolerance is ``needed`` sweeps away, and when that falls
-    within the fixed interval the check comes one sweep after the predicted crossing (not sooner
-    than 1/PREDICT_SPLIT of the fixed interval) instead of up to 1/16 of the sweeps done later.
-    The fixed schedule's checks cost under 4% there and their times steer the adaptive
-    relaxation (``_adapt_relaxation``), which a longer interval would move (spheres-in-a-box's
-    median sweeps to 1e-6 over eight orderings at e86377f: 4,149 fixed, 5,201 lengthened by
-    the rate throughout). Matrix-free path only."""
+def _predicted_interval(check_every, sweeps, error, last_error, last_sweeps, tol,
+                        gated=False):
+    """``_check_interval``, lengthened while the error falls: at the rate of the last two
+    checks the tolerance is ``needed`` sweeps away; the next check comes after PREDICT_SHARE of
+    them, but never later than half the sweeps done so far, and only while ``needed`` is
+    within PREDICT_REACH times the sweeps done (on a plateau the rate says nothing of when the
+    error will drop), and only in the first PREDICT_UNTIL sweeps, where the fixed schedule
+    checks after every sweep or two (Spheres-i099 reaches 1e-4 in 17 sweeps: 11 checks instead
+    of 17); later the fixed schedule's checks cost under 4% and their times steer the adaptive
+    relaxation (``_adapt_relaxation``), which a longer reach would move (spheres-in-a-box's
+    median sweeps to 1e-6 over eight orderings: 4,149 fixed, 5,201 predicted throughout,
+    4,147 predicted in the first 64 sweeps). After them the prediction only shortens the
+    interval that would carry the error past the tolerance: the check comes one sweep after
+    the predicted crossing (not sooner than 1/PREDICT_SPLIT of the fixed interval) instead of
+    up to 1/16 of the sweeps done later. With ``gated`` (a cold start, ``_check_due``) the
+    first PREDICT_UNTIL sweeps keep the fixed schedule: the gate holds their checks back
+    instead. Matrix-free path only."""
     base = _check_interval(check_every, sweeps)
-    if check_every > 0 or sweeps < PREDICT_UNTIL or not last_error > error > tol or \
-            sweeps <= last_sweeps:
+    if check_every > 0 or not last_error > error > tol or sweeps <= last_sweeps or \
+            (gated and sweeps < PREDICT_UNTIL):
         return base
     rate = math.log(error / last_error) / (sweeps - last_sweeps)
     needed = math.log(tol / error) / rate
-    # a rate that keeps slowing costs a few checks of half a sweep each
-    if needed < base:
-        return max(base // PREDICT_SPLIT, int(needed) + 1, 1)
-    return base
+    if sweeps >= PREDICT_UNTIL:
+        # a rate that keeps slowing costs a few checks of half a sweep each
+        if needed < base:
+            return max(base // PREDICT_SPLIT, int(needed) + 1, 1)
+        return base
+    if needed > PREDICT_REACH * sweeps:
+        # a plateau, or the tolerance far off: the fixed schedule
+        return base
+    return max(base, min(int(PREDICT_SHARE * needed), sweeps // 2))
 
 
-# The early natural-map checks follow the sweep's own relative change (free: the sweep's
-# running sums). In the first PREDICT_UNTIL sweeps, under the adaptive schedule, a check due by
-# ``_check_interval`` waits until a sweep's 'quad' change is within CHECK_GATE times the
-# tolerance. The natural-map error stayed within 0.15-2.4 times that change over the first 300
+# The early natural-map checks of a cold start (r = 0 on entry, as an FCLIB problem or a
+# bench solve) follow the sweep's own relative change (free: the sweep's running sums). In the
+# first PREDICT_UNTIL sweeps, under the adaptive schedule, a check due by ``_check_interval``
+# waits until a sweep's 'quad' change is within CHECK_GATE times the tolerance. The natural-map error stayed within 0.15-2.4 times that change over the first 300
 # sweeps of the FCLIB global problems (at least 0.2 in the first 64: Box_Stacks, Spheres-i099,
 # spheres-in-a-box; ordering 4, Anderson), so a check the gate holds back would have failed.
 # A wrong hold (the error below the tolerance while the change is above CHECK_GATE times it)
 # costs at most the sweeps up to PREDICT_UNTIL; at worst (a change below the gate and an error
-# far above the tolerance, e.g. at rounding level) the checks are the fixed schedule's.
+# far above the tolerance, e.g. at rounding level) the checks are the fixed schedule's. A warm
+# start (an engine step) keeps the rate predictions of ``_predicted_interval``: the ratio was
+# measured on cold starts only, and a step's few sweeps start with a change already small.
 CHECK_GATE = 4.0
 
 
 @jit
-def _check_due(check_every, sweeps, next_check, sum_dr, sum_r, tol):
-    """True when a natural-map check comes after this sweep (``CHECK_GATE``; from
-    PREDICT_UNTIL on, or with a fixed ``check_every``, at ``next_check``)."""
+def _check_due(gated, sweeps, next_check, sum_dr, sum_r, tol):
+    """True when a natural-map check comes after this sweep: at ``next_check``, held back by
+    ``CHECK_GATE`` in the first PREDICT_UNTIL sweeps of a ``gated`` solve (a cold start under
+    the adaptive schedule)."""
     if sweeps < next_check:
         return False
-    if check_every > 0 or sweeps >= PREDICT_UNTIL:
+    if not gated or sweeps >= PREDICT_UNTIL:
         return True
     limit = CHECK_GATE * tol
     return sum_dr <= limit * limit * sum_r
@@ -1256,6 +1273,12 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
         ia[p] = slot_a[c] if slot_a[c] >= 0 else none
         ib[p] = slot_b[c] if slot_b[c] >= 0 else none
         r_work[p] = r[c]
+    # a cold start under the adaptive schedule: the early checks wait for a small change
+    gated = check_every == 0
+    for p in range(n_c):
+        if r_work[p, 0] != 0.0 or r_work[p, 1] != 0.0 or r_work[p, 2] != 0.0:
+            gated = False
+            break
     sum_q = 0.0
     if norm_kind == NORM_NATURAL:
         zero = np.zeros((n_c, 3))
@@ -1319,8 +1342,7 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
                 if idle_count(idle) == 0 or sweeps == max_sweeps:
                     break
                 idle[:] = 0
-        elif _check_due(check_every, sweeps, next_check, sum_dr, sum_r, tol) or \
-                sweeps == max_sweeps:
+        elif _check_due(gated, sweeps, next_check, sum_dr, sum_r, tol) or sweeps == max_sweeps:
             sum_f, sum_u, sum_rr = _rows_natural_map_sums(point, rows, v_work, ia, ib, r_work)
             checks += 1
             error = _relative_error(sum_f, sum_q, sum_u, sum_rr)
@@ -1338,7 +1360,7 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
                 best, best_sweep, relaxation = _adapt_relaxation(error, sweeps, best,
                                                                  best_sweep, relaxation)
             next_check = sweeps + _predicted_interval(check_every, sweeps, error, last_error,
-                                                      last_check, tol)
+                                                      last_check, tol, gated)
             last_error = error
             last_check = sweeps
         if acceleration == ACCELERATION_NNCG and sweeps < max_sweeps:

@@ -798,9 +798,25 @@ def test_extrapolation_leaves_a_solve_without_drift_unchanged():
     np.testing.assert_array_equal(results[0][2], results[1][2])
 
 
+def test_predicted_check_interval_follows_the_rate_early_and_the_fixed_schedule_after():
+    # error 1e-2 at sweep 10, 1e-3 at sweep 20: 1e-6 is 30 sweeps away at that rate; 0.8 of
+    # them is 24, capped at half the sweeps done (10)
+    assert _predicted_interval(0, 20, 1e-3, 1e-2, 10, 1e-6) == 10
+    # 1e-4 is 10 sweeps away: 0.8 of them
+    assert _predicted_interval(0, 20, 1e-3, 1e-2, 10, 1e-4) == 8
+    # a plateau (the tolerance 1,000 sweeps away at that rate): the fixed schedule
+    assert _predicted_interval(0, 20, 0.99e-3, 1e-3, 10, 1e-6) == _check_interval(0, 20)
+    # a rising error, a fixed check_every, or past the early sweeps: the fixed schedule
+    assert _predicted_interval(0, 20, 2e-3, 1e-3, 10, 1e-6) == _check_interval(0, 20)
+    assert _predicted_interval(3, 20, 1e-3, 1e-2, 10, 1e-6) == 3
+    assert _predicted_interval(0, 64, 1e-3, 1e-2, 54, 1e-6) == _check_interval(0, 64)
+
+
 def test_predicted_check_interval_is_fixed_early_and_shortened_near_a_late_crossing():
-    # early, or a fixed check_every: the fixed schedule (the gate of _check_due decides)
-    assert _predicted_interval(0, 20, 1e-3, 1e-2, 10, 1e-4) == _check_interval(0, 20)
+    # a gated solve's early sweeps, or a fixed check_every: the fixed schedule (the gate of
+    # _check_due decides)
+    assert _predicted_interval(0, 20, 1e-3, 1e-2, 10, 1e-4, True) == _check_interval(0, 20)
+    assert _predicted_interval(0, 20, 1e-3, 1e-2, 10, 1e-4, False) == 8
     assert _predicted_interval(3, 200, 1e-5, 1e-4, 100, 2e-5) == 3
     # sweep 200, error 1e-4 at sweep 100 and 1e-5 now: 2e-6 is 70 sweeps away, past the fixed
     # interval (12); 5e-6 is 30.1 sweeps away, past it too; 8e-6 is 9.7 away: one sweep after
@@ -813,17 +829,18 @@ def test_predicted_check_interval_is_fixed_early_and_shortened_near_a_late_cross
     assert _predicted_interval(0, 200, 2e-5, 1e-5, 100, 1e-6) == 12
 
 
-def test_early_checks_wait_for_a_change_within_the_gate():
-    """In the first PREDICT_UNTIL sweeps a due check waits while the sweep's relative change
-    is above CHECK_GATE times the tolerance; with a fixed check_every, or later, it does not."""
+def test_early_checks_of_a_cold_start_wait_for_a_change_within_the_gate():
+    """In the first PREDICT_UNTIL sweeps of a cold start a due check waits while the sweep's
+    relative change is above CHECK_GATE times the tolerance; with a warm start, a fixed
+    check_every, or later, it does not."""
     tol = 1e-4
     limit2 = (CHECK_GATE * tol) ** 2
-    assert not _check_due(0, 10, 10, 1.01 * limit2, 1.0, tol)
-    assert _check_due(0, 10, 10, 0.99 * limit2, 1.0, tol)
-    assert not _check_due(0, 10, 11, 0.0, 1.0, tol)  # not due yet
-    assert _check_due(5, 10, 10, 1.0, 1.0, tol)
-    assert _check_due(0, PREDICT_UNTIL, PREDICT_UNTIL, 1.0, 1.0, tol)
-    assert _check_due(0, 3, 3, 0.0, 0.0, tol)  # nothing moved, nothing carried: check
+    assert not _check_due(True, 10, 10, 1.01 * limit2, 1.0, tol)
+    assert _check_due(True, 10, 10, 0.99 * limit2, 1.0, tol)
+    assert not _check_due(True, 10, 11, 0.0, 1.0, tol)  # not due yet
+    assert _check_due(False, 10, 10, 1.0, 1.0, tol)  # a warm start, or a fixed check_every
+    assert _check_due(True, PREDICT_UNTIL, PREDICT_UNTIL, 1.0, 1.0, tol)
+    assert _check_due(True, 3, 3, 0.0, 0.0, tol)  # nothing moved, nothing carried: check
 
 
 def test_anderson_keeps_the_body_velocities_those_of_the_impulses():
