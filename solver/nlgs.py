@@ -44,6 +44,9 @@ bodies (W_cc = F^T (K_a + K_b) F with each body's mobility K at its lever arm), 
 M^-1 H of the generic rows, and a plain solve allocates no buffer it does not use (memory
 fresh from the system costs a page fault per 4 KB): the set-up of an engine solve on the
 sheared 2,000-grain sample (33,899 contacts) takes 6-7 ms, about 6 sweeps' worth (README).
+The solve runs on the bodies its contacts touch (``_touched_bodies``): a body no contact
+touches keeps v_free and costs nothing (FCLIB's Spheres-i099: 393 of 2,000 bodies, whose
+Anderson steps took 80 us each while their velocity history spanned all 2,000, ~18 us since).
 
 Ordering (``ordering``): 0 = forward every sweep, 1 = forward then backward (symmetric GS),
 2 = a fresh random permutation every sweep (Siconos's NSGS shuffle), seeded by ``seed``,
@@ -1167,9 +1170,11 @@ def _predicted_interval(check_every, sweeps, error, last_error, last_sweeps, tol
 # The early natural-map checks of a cold start (r = 0 on entry, as an FCLIB problem or a
 # bench solve) follow the sweep's own relative change (free: the sweep's running sums). In the
 # first PREDICT_UNTIL sweeps, under the adaptive schedule, a check due by ``_check_interval``
-# waits until a sweep's 'quad' change is within CHECK_GATE times the tolerance. The natural-map error stayed within 0.15-2.4 times that change over the first 300
-# sweeps of the FCLIB global problems (at least 0.2 in the first 64: Box_Stacks, Spheres-i099,
-# spheres-in-a-box; ordering 4, Anderson), so a check the gate holds back would have failed.
+# waits until a sweep's 'quad' change is within CHECK_GATE times the tolerance. The natural-map
+# error stayed within 0.15-2.4 times that change over the first 300 sweeps of the FCLIB global
+# problems (at least 0.2 in the first 64: Box_Stacks, Spheres-i099, spheres-in-a-box; ordering
+# 4, Anderson), so a check the gate holds back would have failed; to 1e-4 Box_Stacks checks 2
+# times instead of 9, Spheres-i099 3 instead of 11 (README).
 # A wrong hold (the error below the tolerance while the change is above CHECK_GATE times it)
 # costs at most the sweeps up to PREDICT_UNTIL; at worst (a change below the gate and an error
 # far above the tolerance, e.g. at rounding level) the checks are the fixed schedule's. A warm
@@ -1223,7 +1228,8 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
     ordering : 0 forward, 1 symmetric, 2 shuffled, 3 backward, 4 forward over one random
     permutation fixed for the solve (seeded by ``seed``; the rows are stored in that order, so
     the sweep keeps reading memory in sequence); check_every : sweeps between
-    natural-map evaluations (norm_kind 1), 0 = adaptive (``_check_interval``); seed : of the
+    natural-map evaluations (norm_kind 1), 0 = adaptive (``_check_interval``,
+    ``_predicted_interval``, ``_check_due``); seed : of the
     shuffle; skip_open : visit contacts open at their last visits only every IDLE_VISIT-th
     sweep (``_sweep``); acceleration : 0 none, 1 nonsmooth nonlinear conjugate gradient
     momentum between sweeps (``_momentum_step``), 2 Anderson acceleration every
