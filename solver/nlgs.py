@@ -83,10 +83,20 @@ from solver.local import natural_map_residual, project_cone, solve_local_coulomb
 
 
 @jit(inline="always")
-def _mass_times_h(body, H, inv_mass, c, rows, p, offset):
+def _mass_times_h(body, H, inv_mass, c, rows, p, offset, rigid=False):
     """rows[p, offset : offset + 18] = inv_mass[body] @ H[c] (6x3 row-major), left as it is
-    (zero) when body = -1."""
+    (zero) when body = -1. ``rigid``: inv_mass[body] has the rigid-body form
+    (``_rigid_body_table``), whose zero entries are skipped (the same sums, the same bits)."""
     if body < 0:
+        return
+    if rigid:
+        for k in range(3):
+            for i in range(3):
+                rows[p, offset + 3 * i + k] = inv_mass[body, i, i] * H[c, i, k]
+            for i in range(3, 6):
+                rows[p, offset + 3 * i + k] = (inv_mass[body, i, 3] * H[c, 3, k]
+                                               + inv_mass[body, i, 4] * H[c, 4, k]
+                                               + inv_mass[body, i, 5] * H[c, 5, k])
         return
     for i in range(6):
         for k in range(3):
@@ -282,10 +292,11 @@ POINT_FORM_TOLERANCE = 1e-12
 
 
 @jit
-def _generic_rows(body_a, body_b, Ha, Hb, inv_mass, w, mu, cohesion, order):
+def _generic_rows(body_a, body_b, Ha, Hb, inv_mass, w, mu, cohesion, order, rigid=False):
     """(n_c, GENERIC_WIDTH) float64 rows of the generic layout, in one pass: H and M^-1 H of
     both sides, W_cc = H_c^T M^-1 H_c (symmetrised: rounding makes W[i, k] and W[k, i] differ
-    in the last bits) and its (pseudo-)inverse."""
+    in the last bits) and its (pseudo-)inverse; row p is contact order[p]. ``rigid``: every
+    body a contact touches has the rigid-body form (``_mass_times_h``)."""
     n_c = Ha.shape[0]
     rows = np.zeros((n_c, GENERIC_WIDTH))
     W = np.empty((3, 3))
@@ -301,8 +312,8 @@ def _generic_rows(body_a, body_b, Ha, Hb, inv_mass, w, mu, cohesion, order):
                 rows[p, GENERIC_HB + 3 * j + k] = Hb[c, j, k]
         a = body_a[c]
         b = body_b[c]
-        _mass_times_h(a, Ha, inv_mass, c, rows, p, GENERIC_MHA)
-        _mass_times_h(b, Hb, inv_mass, c, rows, p, GENERIC_MHB)
+        _mass_times_h(a, Ha, inv_mass, c, rows, p, GENERIC_MHA, rigid)
+        _mass_times_h(b, Hb, inv_mass, c, rows, p, GENERIC_MHB, rigid)
         for i in range(3):
             for k in range(3):
                 acc = 0.0
@@ -1257,9 +1268,10 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
         permutation = np.arange(n_c)
     bodies = np.zeros((0, BODY_WIDTH))
     rows = np.zeros((0, POINT_WIDTH))
+    rigid = False
     if point_form:
-        bodies, point = _rigid_body_table(inv_mass, touched)
-        if point:
+        bodies, rigid = _rigid_body_table(inv_mass, touched)
+        if rigid:
             rows, point = _point_rows(slot_a, slot_b, Ha, Hb, bodies, w, mu, cohesion,
                                       permutation)
     if point:
@@ -1267,7 +1279,8 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
         none = n_b
     else:
         none = -1
-        rows = _generic_rows(body_a, body_b, Ha, Hb, inv_mass, w, mu, cohesion, permutation)
+        rows = _generic_rows(body_a, body_b, Ha, Hb, inv_mass, w, mu, cohesion, permutation,
+                             rigid)
     v_work = np.zeros((n_b + 1, 6))
     for s in range(n_b):
         v_work[s] = v[touched[s]]

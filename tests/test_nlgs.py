@@ -9,7 +9,7 @@ import pytest
 from solver.jit import compiled_entry
 from solver.local import solve_local_coulomb, symmetric_inverse
 from solver.nlgs import (CHECK_GATE, DRIFT_OVERSHOOT, DRIFT_STRIDE, PREDICT_UNTIL, _check_due,
-                         _check_interval, _cone_exit, _drift_step, _point_rows,
+                         _check_interval, _cone_exit, _drift_step, _generic_rows, _point_rows,
                          _predicted_interval, _rigid_bodies,
                          natural_map_error, solve_nlgs, solve_nlgs_assembled)
 
@@ -609,6 +609,24 @@ def test_point_rows_give_the_generic_iterates_and_the_dense_solution(seed, order
     u = (W @ r.ravel() + q).reshape(-1, 3)
     assert np.linalg.norm(natural_residual_numpy(r_shift, u, problem["mu"])) <= 1e-12 * max(
         np.linalg.norm(q), np.linalg.norm(r_shift), np.linalg.norm(u))
+
+
+def test_generic_rows_of_rigid_bodies_skip_only_zeros():
+    """The generic rows built with the rigid-body form's zeros skipped (``_mass_times_h``) are
+    those of the full 6x6 products, bit for bit, and they still hold W_cc of the dense problem."""
+    problem = rigid_point_problem(26)[0]
+    problem["body_a"][3] = problem["body_b"][3]  # both sides on one body
+    args = (problem["body_a"], problem["body_b"], problem["Ha"], problem["Hb"],
+            problem["inv_mass"], problem["w"], problem["mu"], problem["cohesion"],
+            np.arange(problem["mu"].size))
+    rigid = _generic_rows(*args, True)
+    assert np.array_equal(rigid, _generic_rows(*args, False))
+    W = dense_delassus(problem, 7)[2]
+    upper = np.triu_indices(3)
+    for c in range(problem["mu"].size):
+        block = W[3 * c:3 * c + 3, 3 * c:3 * c + 3]
+        assert np.allclose(rigid[c, 6:12], block[upper], rtol=1e-12,
+                           atol=1e-14 * abs(block).max())
 
 
 @pytest.mark.parametrize("point_form", [True, False])
