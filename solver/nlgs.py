@@ -1287,17 +1287,15 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
     ia = np.empty(n_c, dtype=np.int64)
     ib = np.empty(n_c, dtype=np.int64)
     r_work = np.empty((n_c, 3))
+    # a cold start under the adaptive schedule: the early checks wait for a small change
+    gated = check_every == 0
     for p in range(n_c):
         c = permutation[p]
         ia[p] = slot_a[c] if slot_a[c] >= 0 else none
         ib[p] = slot_b[c] if slot_b[c] >= 0 else none
         r_work[p] = r[c]
-    # a cold start under the adaptive schedule: the early checks wait for a small change
-    gated = check_every == 0
-    for p in range(n_c):
-        if r_work[p, 0] != 0.0 or r_work[p, 1] != 0.0 or r_work[p, 2] != 0.0:
+        if r[c, 0] != 0.0 or r[c, 1] != 0.0 or r[c, 2] != 0.0:
             gated = False
-            break
     sum_q = 0.0
     if norm_kind == NORM_NATURAL:
         zero = np.zeros((n_c, 3))
