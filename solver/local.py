@@ -305,8 +305,10 @@ def solve_local_coulomb(w00, w01, w02, w11, w12, w22, p00, p01, p02, p11, p12, p
     s1 = -(p01 * q0 + p11 * q1 + p12 * q2)
     s2 = -(p02 * q0 + p12 * q1 + p22 * q2)
     if s0 > 0.0:
-        norm_t = math.sqrt(s1 * s1 + s2 * s2)
-        if norm_t <= mu * s0 * (1.0 + CONE_SLACK):
+        # squared norms: no square root on the common path
+        norm_t2 = s1 * s1 + s2 * s2
+        bound = mu * s0 * (1.0 + CONE_SLACK)
+        if norm_t2 <= bound * bound:
             consistent = True
             if singular:
                 e0 = w00 * s0 + w01 * s1 + w02 * s2 + q0
@@ -315,7 +317,7 @@ def solve_local_coulomb(w00, w01, w02, w11, w12, w22, p00, p01, p02, p11, p12, p
                 norm_q = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
                 consistent = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2) <= 1e-10 * norm_q
             if consistent:
-                if norm_t > mu * s0:
+                if norm_t2 > mu * s0 * mu * s0:
                     return project_cone(s0, s1, s2, mu)
                 return s0, s1, s2
     # slide: G(s) = g0 + B s, f(t) = G x s

@@ -383,6 +383,26 @@ def test_local_solver_solves_random_problems_exactly(rank):
     assert worst < 1e-9
 
 
+@pytest.mark.parametrize("scale", [1e-100, 1.0, 1e100])
+def test_local_solutions_on_the_cone_boundary_are_exact_at_any_scale(scale):
+    """q = -W r* with |r*_T| = mu r*_N (r* solves the problem, with u = 0): the stick test
+    compares squared norms, and the answer must stay exact, in the cone, at any scale (it need
+    not be r*: with q_N >= 0, r = 0 may solve it as well)."""
+    rng = np.random.default_rng(7)
+    for _ in range(500):
+        a = rng.normal(size=(3, 3))
+        W = a @ a.T + 0.1 * np.eye(3)
+        mu = rng.choice([0.1, 0.5, 1.0, 3.0])
+        angle = rng.uniform(0.0, 2.0 * np.pi)
+        r_star = scale * np.array([1.0, mu * np.cos(angle), mu * np.sin(angle)])
+        q = -W @ r_star
+        r = local_solve(W, q, mu)
+        assert np.hypot(r[1], r[2]) <= mu * r[0] * (1.0 + 1e-12)
+        u = W @ r + q
+        residual = np.linalg.norm(natural_residual_numpy(r[None], u[None], np.array([mu])))
+        assert residual <= 1e-10 * max(np.linalg.norm(q), np.linalg.norm(r), np.linalg.norm(u))
+
+
 def test_local_solver_on_an_ill_conditioned_block():
     W = np.diag([1.0, 1e-9, 1e-9])
     W[0, 1] = W[1, 0] = 1e-5
