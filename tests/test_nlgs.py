@@ -389,6 +389,7 @@ def test_local_solutions_on_the_cone_boundary_are_exact_at_any_scale(scale):
     compares squared norms, and the answer must stay exact, in the cone, at any scale (it need
     not be r*: with q_N >= 0, r = 0 may solve it as well)."""
     rng = np.random.default_rng(7)
+    sticks = 0
     for _ in range(500):
         a = rng.normal(size=(3, 3))
         W = a @ a.T + 0.1 * np.eye(3)
@@ -401,6 +402,11 @@ def test_local_solutions_on_the_cone_boundary_are_exact_at_any_scale(scale):
         u = W @ r + q
         residual = np.linalg.norm(natural_residual_numpy(r[None], u[None], np.array([mu])))
         assert residual <= 1e-10 * max(np.linalg.norm(q), np.linalg.norm(r), np.linalg.norm(u))
+        if q[0] < 0.0:
+            # no take-off: the stick test is reached and must accept r* (W is invertible)
+            assert np.allclose(r, r_star, rtol=1e-9, atol=0.0)
+            sticks += 1
+    assert sticks > 250
 
 
 def test_local_solver_on_an_ill_conditioned_block():
