@@ -108,25 +108,35 @@ def read_sparse(group, path):
             if p.size != n + 1:
                 raise FormatError(path, f"{key}/p", f"{p.size} column pointers for n = {n}")
             count = p[-1]
-            return sparse.csc_matrix((x[:count], i[:count], p), shape=(m, n)).tocsr()
-        if nz == -2:
+            matrix = sparse.csc_matrix((x[:count], i[:count], p), shape=(m, n)).tocsr()
+        elif nz == -2:
             if p.size != m + 1:
                 raise FormatError(path, f"{key}/p", f"{p.size} row pointers for m = {m}")
             count = p[-1]
-            return sparse.csr_matrix((x[:count], i[:count], p), shape=(m, n))
-        if nz >= 0:
+            matrix = sparse.csr_matrix((x[:count], i[:count], p), shape=(m, n))
+        elif nz >= 0:
             if min(p.size, i.size, x.size) < nz:
                 raise FormatError(path, key, f"nz = {nz} but fewer triplets stored")
-            return sparse.coo_matrix((x[:nz], (i[:nz], p[:nz])), shape=(m, n)).tocsr()
+            matrix = sparse.coo_matrix((x[:nz], (i[:nz], p[:nz])), shape=(m, n)).tocsr()
+        else:
+            raise FormatError(path, f"{key}/nz", f"unknown sparse format nz = {nz}")
     except ValueError as error:
         raise FormatError(path, key, f"inconsistent sparse matrix: {error}") from None
-    raise FormatError(path, f"{key}/nz", f"unknown sparse format nz = {nz}")
+    _require_finite(matrix.data, path, f"{key}/x")
+    return matrix
+
+
+def _require_finite(values, path, key):
+    bad = np.count_nonzero(~np.isfinite(values))
+    if bad:
+        raise FormatError(path, key, f"{bad} of {values.size} values are not finite (NaN or inf)")
 
 
 def _vector(group, name, path, size=None):
     value = np.asarray(_dataset(group, name, path), dtype=np.float64).ravel()
     if size is not None and value.size != size:
         raise FormatError(path, f"{group.name}/{name}", f"length {value.size}, expected {size}")
+    _require_finite(value, path, f"{group.name}/{name}")
     return value
 
 
@@ -137,7 +147,7 @@ def _check_spacedim(group, path):
 
 def _mu_vector(group, path):
     mu = _vector(group["vectors"], "mu", path)
-    if np.any(~np.isfinite(mu)) or np.any(mu < 0.0):
+    if np.any(mu < 0.0):
         raise FormatError(path, f"{group.name}/vectors/mu", "friction coefficients must be >= 0")
     return mu
 
@@ -177,8 +187,8 @@ def read_fclib_hdf5(path):
             n_dof = M.shape[0]
             if M.shape != (n_dof, n_dof) or H.shape != (n_dof, 3 * mu.size):
                 raise FormatError(path, "/fclib_global/H",
-                                  f"shape {H.shape} does not match M {M.shape} and "
-                                  f"{mu.size} contacts")
+                                  f"shape {H.shape} does not match M {M.shape} and the "
+                                  f"{mu.size} contacts of vectors/mu")
             f = _vector(group["vectors"], "f", path, n_dof)
             w = _vector(group["vectors"], "w", path, 3 * mu.size)
             return GlobalProblem(M=M, H=H.tocsc(), f=f, w=w.reshape(-1, 3), mu=mu)
@@ -264,6 +274,9 @@ def read_siconos_dat(path):
     mu = tokens.take(n_c, "mu")
     if tokens.at != len(tokens.words):
         raise FormatError(path, "mu", f"{len(tokens.words) - tokens.at} values after mu")
+    _require_finite(blocks, path, "W blocks")
+    _require_finite(q, path, "q")
+    _require_finite(mu, path, "mu")
     if np.any(mu < 0.0):
         raise FormatError(path, "mu", "friction coefficients must be >= 0")
     W = sparse.bsr_matrix((blocks, block_col, row_ptr), shape=(3 * n_c, 3 * n_c)).tocsr()

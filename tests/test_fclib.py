@@ -5,6 +5,7 @@ condenses a global problem with a dense solve, and evaluates the CONTRACT's erro
 reactions with numpy; nothing of solver.fclib or solver.nlgs is used for the check.
 """
 import json
+import shutil
 from pathlib import Path
 
 import h5py
@@ -244,6 +245,49 @@ def test_bad_text_input_is_one_line_naming_file_and_key(content, key, tmp_path, 
     assert code == 2 and out == ""
     assert err.count("\n") == 1 and str(path) in err and key in err
     assert not reactions.exists()
+
+
+def _set_value(dataset, index, value):
+    dataset[index] = value
+
+
+def _replace(handle, key, data):
+    del handle[key]
+    handle.create_dataset(key, data=data)
+
+
+@pytest.mark.parametrize("edit,key", [
+    (lambda h: _set_value(h["fclib_global/vectors/f"], 3, np.nan), "/fclib_global/vectors/f"),
+    (lambda h: _set_value(h["fclib_global/vectors/w"], 0, np.inf), "/fclib_global/vectors/w"),
+    (lambda h: _set_value(h["fclib_global/vectors/mu"], 1, np.nan), "/fclib_global/vectors/mu"),
+    (lambda h: _set_value(h["fclib_global/H/x"], 5, -np.inf), "/fclib_global/H/x"),
+    (lambda h: _set_value(h["fclib_global/M/x"], 0, np.nan), "/fclib_global/M/x"),
+    (lambda h: _replace(h, "fclib_global/vectors/mu", np.full(5, 0.3)), "vectors/mu"),
+])
+def test_bad_hdf5_values_are_one_line_naming_file_and_key(edit, key, tmp_path, capsys):
+    """A NaN or inf anywhere in M, H, f, w or mu, or a mu of the wrong length: refused at
+    reading with the dataset named, not a traceback from the solver."""
+    path = tmp_path / "bad.hdf5"
+    shutil.copy(DATA / "Box_Stacks-i0122-82-5.hdf5", path)
+    with h5py.File(path, "r+") as handle:
+        edit(handle)
+    reactions = tmp_path / "r.npy"
+    code, out, err = run_cli(capsys, path, "--json", "--save-reactions", reactions)
+    assert code == 2 and out == ""
+    assert err.count("\n") == 1 and str(path) in err and key in err
+    assert not reactions.exists()
+
+
+def test_non_finite_text_input_is_refused_naming_the_key(tmp_path, capsys):
+    """A Siconos .dat problem (one contact) with a NaN in q."""
+    path = tmp_path / "bad.dat"
+    path.write_text("3\n1\n1\n3\n3\n1\n1\n1\n3\n3\n2\n1\n0 1\n0\n0\n"
+                    "1 0 0 0 1 0 0 0 1\n-1 nan 0\n0.5\n")
+    code, out, err = run_cli(capsys, path, "--json")
+    assert code == 2 and err.count("\n") == 1 and str(path) in err and ": q:" in err
+    path.write_text(path.read_text().replace("nan", "0"))
+    code, out, err = run_cli(capsys, path, "--json")
+    assert code == 0, err
 
 
 @pytest.mark.parametrize("name,key", list(REFUSED.items()))

@@ -102,6 +102,10 @@ def test_scene_resolves_defaults_and_round_trips(tmp_path):
     (('[groups.floor]', '[groups.extra]\nmotion = "free"\n[groups.floor]'), "groups.extra: the sample has no"),
     (('[groups.floor]', '[nscd]\nacceleration = "aitken"\n[groups.floor]'), "nscd.acceleration: must be"),
     (('[groups.floor]', '[nscd]\nextrapolate = "yes"\n[groups.floor]'), "nscd.extrapolate: must be"),
+    (("gravity = [0.0, 0.0, -9.81]", "gravity = [0.0, nan, -9.81]"), "physics.gravity: must be"),
+    (("duration = 1.0", "duration = inf"), "run.duration: must be"),
+    (("[[0.0, 0.0], [1.0, -5.0]]", "[[0.0, 0.0], [1.0, -inf]]"), "groups.block.force_z"),
+    (("friction = 0.5", "friction = nan"), "physics.friction: must be"),
 ])
 def test_scene_errors_name_file_and_key(tmp_path, edit, key):
     write_two_cubes(tmp_path / "s.h5")

@@ -23,15 +23,10 @@ Keys beyond the CONTRACT's core (all optional):
 from __future__ import annotations
 
 import copy
-import math
 import os
 
-from .formats import REQUIRED, FormatError, _boolean, _choice, _int_pos, _resolve, _Spec, load_toml
-
-
-def _num(v):
-    # finite, unlike the scene's checks: TOML allows inf and nan, and no length here may be either
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+from .formats import (REQUIRED, FormatError, _boolean, _choice, _int_pos, _num, _resolve, _Spec,
+                      load_toml)
 
 
 def _pos(v):

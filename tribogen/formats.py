@@ -308,7 +308,8 @@ def read_sample(path):
 # --------------------------------------------------------------------------- scene file
 
 def _num(v):
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
+    """A finite number (TOML's nan and inf are refused wherever a scene takes a number)."""
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
 def _is_table(v):
