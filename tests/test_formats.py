@@ -52,6 +52,27 @@ def test_sample_refuses_unknown_format_and_version(tmp_path):
         F.read_sample(tmp_path / "junk.h5")
 
 
+@pytest.mark.parametrize("dataset, index, key", [
+    ("bodies/volume", 1, "/bodies/volume"),
+    ("bodies/centroid", (0, 2), "/bodies/centroid"),
+    ("bodies/vertices", (3, 0), "/bodies/vertices"),
+])
+def test_sample_refuses_nan_and_inf_naming_the_dataset(tmp_path, dataset, index, key):
+    p = tmp_path / "s.h5"
+    for bad in (np.nan, np.inf):
+        write_two_cubes(p)
+        with h5py.File(p, "a") as f:
+            f[dataset][index] = bad
+        with pytest.raises(F.FormatError) as exc:
+            F.read_sample(p)
+        assert "\n" not in str(exc.value) and "s.h5" in str(exc.value) and key in str(exc.value)
+    write_two_cubes(p)
+    with h5py.File(p, "a") as f:
+        f["domain"].attrs["lx"] = np.inf
+    with pytest.raises(F.FormatError, match="/domain/lx"):
+        F.read_sample(p)
+
+
 def test_sample_writer_refuses_degenerate_body(tmp_path):
     with pytest.raises(F.FormatError, match="body 0 has 3 vertices"):
         F.write_sample(tmp_path / "s.h5", vertices=np.eye(3), vertex_offset=[0, 3], group=[0],

@@ -259,8 +259,10 @@ def _validate_sample_arrays(path, vertices, vertex_offset, group, volume, centro
                             ("/bodies/centroid", centroid, (n_body, 3))):
         if arr.shape != shape:
             raise FormatError(path, key, f"shape {arr.shape}, expected {shape}")
-    if not np.all(np.isfinite(vertices)):
-        raise FormatError(path, "/bodies/vertices", "contains NaN or inf")
+    for key, arr in (("/bodies/vertices", vertices), ("/bodies/volume", volume),
+                     ("/bodies/centroid", centroid)):
+        if not np.all(np.isfinite(arr)):
+            raise FormatError(path, key, "contains NaN or inf")
     if n_body and np.any(volume <= 0):
         raise FormatError(path, "/bodies/volume", f"body {int(np.argmax(volume <= 0))} has volume <= 0")
     known = set(int(v) for v in groups.values())
@@ -298,8 +300,8 @@ def read_sample(path):
             surfaces={k: v[()] for k, v in f["surfaces"].items()} if "surfaces" in f else {},
             attrs={k: (_attr_str(v) if isinstance(v, (bytes, str)) else v) for k, v in f.attrs.items()},
         )
-    if not (sample.lx > 0 and sample.ly > 0):
-        raise FormatError(path, "/domain/lx", "lx and ly must be > 0")
+    if not (0 < sample.lx < math.inf and 0 < sample.ly < math.inf):
+        raise FormatError(path, "/domain/lx", "lx and ly must be finite and > 0")
     _validate_sample_arrays(path, sample.vertices, sample.vertex_offset, sample.group, sample.volume,
                             sample.centroid, sample.groups, sample.n_body)
     return sample
