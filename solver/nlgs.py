@@ -629,6 +629,14 @@ def _scatter_all(point, rows, bodies, v, ia, ib, none, x):
 
 
 @jit
+def _scatter_listed(point, rows, bodies, v, ia, ib, none, x, listed, count):
+    """v += M^-1 H x for the impulses x of the contacts listed[:count]."""
+    for i in range(count):
+        c = listed[i]
+        _row_scatter(point, rows, c, bodies, v, ia[c], ib[c], none, x[c, 0], x[c, 1], x[c, 2])
+
+
+@jit
 def _resync(point, rows, bodies, v, v_start, ia, ib, none, r):
     """v = v_start + M^-1 H r, recomputed from scratch (v_start: v_free)."""
     v[:, :] = v_start
@@ -800,7 +808,7 @@ ANDERSON_RESYNC = 32
 
 @jit
 def _anderson_step(r, r_start, cohesion_of, mu_of, history, prev, gram, state, quiet, move,
-                   v, v_history, v_prev):
+                   moved, v, v_history, v_prev):
     """Anderson acceleration (type II, Walker & Ni 2011) of the sweeps seen as a fixed-point
     map g = G(x): with f = g - x the change over the last ANDERSON_STRIDE sweeps (x =
     ``r_start``, g = ``r``), dF and dG the last m = ANDERSON_MEMORY differences of f and of g
@@ -814,19 +822,22 @@ def _anderson_step(r, r_start, cohesion_of, mu_of, history, prev, gram, state, q
     The body velocities follow without a pass over the contacts: v is affine in r (v = v_free +
     M^-1 H r), so the differences dV of v between two calls, kept beside dG, give v' = v - dV
     gamma, the velocities of g - dG gamma; only the contacts whose g - dG gamma the projection
-    moves leave that move (P_K(x) - x) in ``move``, for the caller to scatter into v through
-    M^-1 H (the other entries of ``move`` are zero). r becomes x'.
+    moves leave that move (P_K(x) - x) in ``move``, listed in ``moved`` (n_c,) int64, for the
+    caller to scatter into v through M^-1 H (``_scatter_listed``; the other rows of ``move``
+    are left as they were). r becomes x'.
 
     history : (n_c, 2 m, 3) float64, per contact the dF then the dG columns (a ring, so that
     a call reads each contact's history in one piece); prev : (n_c, 2, 3) f and g of the
     previous call; gram : (m, m) dF^T dF; state : (4,) float64 [stored columns, ring position
     of the next column, previous |f|^2, 1 once a call has been made]; quiet : (n_c,) int64,
     calls in a row at which the contact had no impulse before and after the sweeps: from m + 1
-    on its stored columns and f, g are all zero and it moves nothing, so the call skips it (but
-    for zeroing its new column) -- the same iterates, at a fraction of the cost when most
-    contacts are open (the sheared sample: 86%); v : (n_rows, 6) the body velocities;
+    on its stored columns and f, g are all zero and it moves nothing, so the call skips it
+    without touching its history (zeroed once, when the count reaches m + 1; a contact may
+    start at m + 1, its history being zero) -- the same iterates, at a fraction of the cost
+    when most contacts are open (the sheared sample: 85%); v : (n_rows, 6) the body velocities;
     v_history : (m, n_rows, 6) the dV columns (same ring); v_prev : (n_rows, 6) v at the
-    previous call. Returns True when r was moved."""
+    previous call. Returns the number of contacts listed in ``moved`` when r was moved, else
+    -1."""
     m = gram.shape[0]
     n_c = r.shape[0]
     count = int(state[0])
@@ -849,12 +860,14 @@ def _anderson_step(r, r_start, cohesion_of, mu_of, history, prev, gram, state, q
                 r_start[c, 1] == 0.0 and r_start[c, 2] == 0.0:
             if quiet[c] <= m:
                 quiet[c] += 1
+                if quiet[c] > m:
+                    # its columns zeroed once: from now on the calls leave its history alone
+                    for col in range(2 * m):
+                        for k in range(3):
+                            history[c, col, k] = 0.0
         else:
             quiet[c] = 0
         if quiet[c] > m:
-            for k in range(3):
-                history[c, j, k] = 0.0
-                history[c, m + j, k] = 0.0
             continue
         g0 = r[c, 0]
         g1 = r[c, 1]
@@ -895,7 +908,7 @@ def _anderson_step(r, r_start, cohesion_of, mu_of, history, prev, gram, state, q
     if restart or not seen:
         state[0] = 0
         v_prev[:, :] = v
-        return False
+        return -1
     for row in range(n_rows):
         for k in range(6):
             v_history[j, row, k] = v[row, k] - v_prev[row, k]
@@ -906,12 +919,12 @@ def _anderson_step(r, r_start, cohesion_of, mu_of, history, prev, gram, state, q
     state[0] = count
     state[1] = (j + 1) % m
     if nf2 == 0.0:
-        return False
+        return -1
     trace = 0.0
     for i in range(count):
         trace += gram[cols[i], cols[i]]
     if not trace > 0.0:
-        return False
+        return -1
     # Cholesky of the small SPD system (gram + regularisation) gamma = b
     L = np.zeros((count, count))
     for i in range(count):
@@ -924,7 +937,7 @@ def _anderson_step(r, r_start, cohesion_of, mu_of, history, prev, gram, state, q
             if i == l:
                 if not acc > 0.0:
                     state[0] = 0
-                    return False
+                    return -1
                 L[i, i] = math.sqrt(acc)
             else:
                 L[i, l] = acc / L[l, l]
@@ -945,10 +958,8 @@ def _anderson_step(r, r_start, cohesion_of, mu_of, history, prev, gram, state, q
         for row in range(n_rows):
             for k in range(6):
                 v[row, k] -= gi * v_history[col, row, k]
+    n_moved = 0
     for c in range(n_c):
-        move[c, 0] = 0.0
-        move[c, 1] = 0.0
-        move[c, 2] = 0.0
         if quiet[c] > m:
             continue
         x0 = r[c, 0]
@@ -971,10 +982,12 @@ def _anderson_step(r, r_start, cohesion_of, mu_of, history, prev, gram, state, q
         move[c, 0] = p0 - x0
         move[c, 1] = p1 - x1
         move[c, 2] = p2 - x2
+        moved[n_moved] = c
+        n_moved += 1
         r[c, 0] = p0
         r[c, 1] = p1
         r[c, 2] = p2
-    return True
+    return n_moved
 
 
 # Drift extrapolation (``_drift_step``): snapshots of r every DRIFT_STRIDE sweeps
@@ -1328,7 +1341,10 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
     prev = np.zeros((n_c if m_aa else 0, 2, 3))
     gram = np.zeros((m_aa, m_aa))
     aa_state = np.zeros(4)
-    quiet = np.zeros(n_c if m_aa else 0, dtype=np.int64)
+    # every contact starts quiet (its history and f, g all zero): one without impulse before and
+    # after the first sweeps is never read or written by the calls until it takes some
+    quiet = np.full(n_c if m_aa else 0, m_aa + 1, dtype=np.int64)
+    moved = np.empty(n_c if m_aa else 0, dtype=np.int64)
     v_history = np.zeros((m_aa, n_b + 1 if m_aa else 0, 6))
     v_prev = np.zeros((n_b + 1 if m_aa else 0, 6))
     mu_work = rows[:, ROW_MU].copy()
@@ -1385,9 +1401,11 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
             _scatter_all(point, rows, bodies, v_work, ia, ib, none, move)
         elif acceleration == ACCELERATION_ANDERSON and sweeps < max_sweeps and \
                 sweeps % ANDERSON_STRIDE == 0:
-            if _anderson_step(r_work, r_start, cohesion_work, mu_work, history, prev, gram,
-                              aa_state, quiet, move, v_work, v_history, v_prev):
-                _scatter_all(point, rows, bodies, v_work, ia, ib, none, move)
+            n_moved = _anderson_step(r_work, r_start, cohesion_work, mu_work, history, prev,
+                                     gram, aa_state, quiet, move, moved, v_work, v_history,
+                                     v_prev)
+            if n_moved >= 0:
+                _scatter_listed(point, rows, bodies, v_work, ia, ib, none, move, moved, n_moved)
                 unsynced += 1
                 if unsynced >= ANDERSON_RESYNC:
                     _resync(point, rows, bodies, v_work, v_start, ia, ib, none, r_work)
