@@ -519,6 +519,50 @@ def test_anderson_acceleration_takes_fewer_sweeps_on_a_column_of_cubes():
     assert counts[2] < 0.5 * counts[0], counts
 
 
+def test_anderson_iterates_ignore_contacts_that_stay_open():
+    """Contacts without impulse that never close (w_N large and positive) take no part in
+    Anderson's extrapolation (solver.nlgs._anderson_step skips quiet contacts): interleaved in a
+    column of cubes, the other contacts' impulses, the velocities and the sweeps are those of
+    the column alone, to the last bit."""
+    results = []
+    for n_open in (0, 24):
+        problem, v = cube_column(6)
+        if n_open:
+            n_c = problem["mu"].size
+            where = np.arange(n_c + n_open) % 2 == 1          # every other row, then the rest
+            where[2 * n_open:] = False
+            keep = ~where
+            grown = {}
+            for key, value in problem.items():
+                if key == "inv_mass":
+                    grown[key] = value
+                    continue
+                out = np.zeros((n_c + n_open,) + value.shape[1:], value.dtype)
+                out[keep] = value
+                grown[key] = out
+            cube = np.arange(n_open) % 6
+            grown["body_a"][where] = -1
+            grown["body_b"][where] = cube
+            grown["Hb"][where] = [point_jacobian(FLOOR_FRAME, [0.1 * k, -0.2, 0.3])
+                                  for k in range(n_open)]
+            grown["w"][where] = [1.0, 0.0, 0.0]
+            grown["mu"][where] = 0.4
+            problem = grown
+        sweeps, error = run(problem, v, tol=1e-9, max_sweeps=100000, norm_kind=0,
+                            skip_open=False, acceleration=2)
+        assert error <= 1e-9
+        if n_open:
+            assert not problem["r"][where].any()
+            r = problem["r"][keep]
+        else:
+            r = problem["r"]
+        results.append((sweeps, r, v))
+    (sweeps_0, r_0, v_0), (sweeps_1, r_1, v_1) = results
+    assert sweeps_1 == sweeps_0 > 20
+    assert np.array_equal(r_1, r_0)
+    assert np.array_equal(v_1, v_0)
+
+
 @pytest.mark.parametrize("tol", [1e-6, 1e-10])
 def test_the_last_check_of_a_long_solve_comes_at_the_predicted_crossing(tol):
     """Plain NLGS on a column of five cubes converges at a steady rate (890 sweeps to 1e-6,
