@@ -182,19 +182,21 @@ DIAGNOSES = {
     ("mass_ratio_1_1000", "nscd"): (
         "reaction right (a 'quad' stop must also pass the natural-map error: nscd.natural_check); "
         "the steps that miss are the first ones of the settling, where Gauss-Seidel shrinks the "
-        "error by only ~1 - 3e-4 per sweep on a 1:1000 column and the 1000-sweep cap ends them; "
-        "with nscd.acceleration = \"anderson\" every step meets the tolerance (measured 2026-12-17)"),
+        "error by only ~1 - 3e-4 per sweep on a 1:1000 column and the 1000-sweep cap ends them "
+        "(2026-12-21: 8 of 200 steps under the default Anderson acceleration, error up to 2.2e-3; "
+        "19, up to 1.3e-2, with nscd.acceleration = false)"),
     ("stack_20", "nscd"): (
         "Gauss-Seidel on a 20-high column: the weight travels one contact layer per sweep, so steps "
-        "hit the 1000-sweep cap; penetration and reaction still within 1e-5 and 1e-3 (with "
-        "nscd.acceleration = \"anderson\": 6 of 200 steps at the cap instead of 8)"),
+        "hit the 1000-sweep cap; penetration and reaction still within 1e-5 and 1e-3 (2026-12-21: "
+        "4 of 200 steps under the default Anderson acceleration, 5 with nscd.acceleration = false)"),
     ("cohesion_tension_below", "nscd"): (
-        "holds; one step (t = 5.2 ms, after the load ramp) ends at the 1000-sweep cap with the "
-        "natural-map error at 1.04e-4 for a tolerance of 1e-4; with nscd.acceleration = "
-        "\"anderson\" every step meets it"),
+        "holds; after the load ramp a few steps end at the 1000-sweep cap just above the "
+        "tolerance (2026-12-21: 3 of 500 under the default Anderson acceleration, error up to "
+        "1.14e-4 for 1e-4; none with nscd.acceleration = false)"),
     ("cohesion_tension_above", "nscd"): (
-        "lets go as it should; one step ends at the sweep cap with the error at 3.5e-4 (also with "
-        "Anderson acceleration: 2.8e-4)"),
+        "lets go as it should; a step or two end at the sweep cap (2026-12-21: 2 of 500 under "
+        "the default Anderson acceleration, error up to 4.2e-4; 1 with nscd.acceleration = "
+        "false, 3.8e-4)"),
     ("impact_10ms", "yade"): (
         "restitution 0 not met: both cubes leave the floor upward after the 10 m/s impact at about "
         "dt / beta of its speed: the overlap of the contact's first, undamped step (~ v dt) is "

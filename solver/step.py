@@ -504,9 +504,10 @@ class Engine:
         sweep) or 'maxm' is accepted only if the natural-map error meets the same tolerance: on an
         ill-conditioned problem (a heavy body on light ones) Gauss-Seidel contracts by 1 - 3e-4
         per sweep, so a small change does not mean a small error (a 1:1000 stack stopped at 3%
-        off its weight); the sweeps then go on, on the natural-map error and with momentum
-        acceleration (about 10 times fewer sweeps on such stacks), within the same
-        ``max_iterations``. The error returned is then the natural-map one."""
+        off its weight); the sweeps then go on, on the natural-map error and with the scene's
+        acceleration, or NNCG momentum if it has none (about 10 times fewer sweeps on such
+        stacks), within the same ``max_iterations``. The error returned is then the natural-map
+        one."""
         n = self.n_contact
         problem = (self.solver_a[:n], self.solver_b[:n], self.Ha[:n], self.Hb[:n])
         law = (self.w[:n], self.mu[:n], self.cohesion[:n], self.r[:n])

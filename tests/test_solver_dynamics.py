@@ -134,8 +134,9 @@ def test_heavy_cube_on_light_ones_floor_carries_the_weight(tmp_path, natural_che
     # one 1000 times denser; default NLGS settings ('quad' 1e-4, 1000 sweeps). Gauss-Seidel
     # contracts by ~1 - 3e-4 per sweep here (1-D estimate), so a small relative change is no
     # proof of convergence: with the natural-map check (nscd.natural_check, default; it goes on
-    # with momentum acceleration) the reaction settles on the weight within 1e-3 and the stack
-    # stays still; 'quad' alone stops early and leaves it off by more than 1%.
+    # with the scene's acceleration, or momentum) the reaction settles on the weight within 1e-3
+    # and the stack stays still; plain sweeps on 'quad' alone stop early and leave it off by
+    # more than 1%.
     side, density = 0.01, 7800.0
     stack = [(synthetic.box_vertices([0, 0, side * (k + 0.5)], [side / 2] * 3), "light") for k in range(3)]
     stack.append((synthetic.box_vertices([0, 0, 3.5 * side], [side / 2] * 3), "heavy"))
@@ -284,7 +285,8 @@ def test_warm_start_carries_impulses_across_steps_and_a_verlet_rebuild(tmp_path)
     # two cubes stacked and one alone, resting: warm-started from last step's impulses NLGS needs
     # a few sweeps where a cold start needs ~150; a rebuild of the Verlet list (new pair
     # numbering) must not lose them: the same steps with and without a rebuild take the same
-    # sweeps and give the same impulses (a lost warm start costs a cold start's sweeps)
+    # sweeps and give the same impulses (a lost warm start costs a cold start's sweeps; plain
+    # sweeps, whose cold start is the longer, make the loss plain to see)
     cubes = [(synthetic.box_vertices(c, HALF), "b") for c in ([0.3, 0, CUBE / 2], [0, 0, CUBE / 2],
                                                               [0, 0, 1.5 * CUBE])]
     runs = []
@@ -292,7 +294,8 @@ def test_warm_start_carries_impulses_across_steps_and_a_verlet_rebuild(tmp_path)
         engine, state, model = make_engine(
             tmp_path / str(rebuild), [floor()] + cubes, {"floor": {"motion": "fixed"}, "b": {"motion": "free"}},
             {"gravity": [0, 0, -G], "friction": 0.5},
-            nscd={"time_step": 1e-3, "tolerance": 1e-10, "max_iterations": 20000})
+            nscd={"time_step": 1e-3, "tolerance": 1e-10, "max_iterations": 20000,
+                  "acceleration": False})
         cold = engine.step(state).sweeps
         warm = [engine.step(state).sweeps for _ in range(3)]
         if rebuild:

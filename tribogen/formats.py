@@ -404,10 +404,11 @@ SCENE_SPEC = {
         "ordering": _Spec("forward", _choice("forward", "symmetric", "shuffled", "backward", "permuted"),
                           "NLGS contact order per sweep (permuted: one seeded random order per step, "
                           "rows stored in it)"),
-        "acceleration": _Spec(False, lambda v: None if isinstance(v, bool) or v in ("nncg", "anderson")
+        "acceleration": _Spec("anderson", lambda v: None if isinstance(v, bool) or v in ("nncg", "anderson")
                               else 'must be false, true (= "nncg") or "anderson"',
-                              "between NLGS sweeps: nonsmooth conjugate-gradient momentum (true or "
-                              "\"nncg\") or Anderson acceleration of the sweep map (\"anderson\")"),
+                              "between NLGS sweeps: Anderson acceleration of the sweep map "
+                              "(\"anderson\", the default), nonsmooth conjugate-gradient momentum "
+                              "(true or \"nncg\") or none (false: plain sweeps, as LMGC90)"),
         "extrapolate": _Spec(False, _boolean, "every 200 NLGS sweeps, jump a steady drift of the impulses "
                              "(hyperstatic contacts whose statuses admit no solution) to the next "
                              "status change"),
