@@ -13,6 +13,9 @@ frames (local frames, H, w, warm start), NLGS, update (integration, monitor forc
 The baseline of the same run: the narrow phase over ALL shape pairs of the same configuration
 (every periodic image, no broad phase), against which the detection time is given as a ratio;
 and the NLGS sweep rate in contact updates per second (contacts x sweeps / NLGS seconds).
+The scene's [nscd] defaults apply, so the NLGS is Anderson-accelerated (the default since
+2026-12-21) and its time includes the acceleration's passes; the rate of the sweep alone, the
+one of issue 4's goal (20 M updates/s), comes with ``--nscd acceleration=false``.
 """
 import argparse
 import itertools
