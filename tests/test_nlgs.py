@@ -529,8 +529,7 @@ def test_anderson_iterates_ignore_contacts_that_stay_open():
         problem, v = cube_column(6)
         if n_open:
             n_c = problem["mu"].size
-            where = np.arange(n_c + n_open) % 2 == 1          # every other row, then the rest
-            where[2 * n_open:] = False
+            where = np.arange(n_c + n_open) % 2 == 1          # every other row is open
             keep = ~where
             grown = {}
             for key, value in problem.items():
