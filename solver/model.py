@@ -62,17 +62,23 @@ def convex_geometry(points, where="shape"):
     renumber[keep] = np.arange(len(keep))
     vertices = points[keep]
     scale = np.ptp(vertices, axis=0).max()
-    normals, offsets, members = [], [], []
-    for simplex, eq in zip(hull.simplices, hull.equations):
-        n, d = eq[:3], -eq[3]
-        for k, (m, dm) in enumerate(zip(normals, offsets)):
-            if 1.0 - n @ m < COPLANAR_COS_TOLERANCE and abs(d - dm) < 1e-9 * scale:
-                members[k].update(renumber[simplex].tolist())
+    # coplanar triangles merge into the face of the first triangle of their plane, in hull order
+    # (each triangle compared with the faces' first triangles, as one greedy pass would do it)
+    eq = hull.equations
+    normal_all, offset_all = eq[:, :3], -eq[:, 3]
+    same = ((1.0 - normal_all @ normal_all.T < COPLANAR_COS_TOLERANCE)
+            & (np.abs(offset_all[:, None] - offset_all[None, :]) < 1e-9 * scale)).tolist()
+    corners = renumber[hull.simplices].tolist()
+    firsts, members = [], []
+    for i, row in enumerate(same):
+        for k, first in enumerate(firsts):
+            if row[first]:
+                members[k].update(corners[i])
                 break
         else:
-            normals.append(n.copy())
-            offsets.append(d)
-            members.append(set(renumber[simplex].tolist()))
+            firsts.append(i)
+            members.append(set(corners[i]))
+    normals = normal_all[firsts]
     loops = []
     for n, verts in zip(normals, members):
         idx = np.array(sorted(verts), dtype=np.int64)
@@ -80,14 +86,16 @@ def convex_geometry(points, where="shape"):
         c = p.mean(axis=0)
         e1 = p[0] - c
         e1 /= np.linalg.norm(e1)
-        e2 = np.cross(n, e1)
+        e2 = np.array([n[1] * e1[2] - n[2] * e1[1], n[2] * e1[0] - n[0] * e1[2],
+                       n[0] * e1[1] - n[1] * e1[0]])
         angle = np.arctan2((p - c) @ e2, (p - c) @ e1)
         loops.append(idx[np.argsort(angle)])
-    face_normal = np.array(normals)
-    face_offset = np.einsum("ij,ij->i", face_normal, np.array([vertices[l[0]] for l in loops]))
+    face_normal = normals.copy()
+    face_offset = np.einsum("ij,ij->i", face_normal, vertices[[l[0] for l in loops]])
     edge_map = {}
     for f, loop in enumerate(loops):
-        for a, b in zip(loop, np.roll(loop, -1)):
+        ring = loop.tolist()
+        for a, b in zip(ring, ring[1:] + ring[:1]):
             edge_map.setdefault((min(a, b), max(a, b)), []).append(f)
     edges, edge_faces = [], []
     for (a, b), faces in edge_map.items():
@@ -100,21 +108,26 @@ def convex_geometry(points, where="shape"):
 
 
 def mass_properties(geometry):
-    """Volume (m^3), centroid (3,) m, and second moment about the origin (3, 3) m^5 of a hull."""
+    """Volume (m^3), centroid (3,) m, and second moment about the origin (3, 3) m^5 of a hull.
+
+    Each face is a fan of triangles, each triangle with an inner point (the vertices' mean) a
+    tetrahedron x = inner + A xi over the canonical one (int xi = 1/24, int xi xi^T = S), all
+    tetrahedra summed at once."""
     v = geometry.vertices
     inner = v.mean(axis=0)
-    volume, first, second = 0.0, np.zeros(3), np.zeros((3, 3))
-    for n, loop in zip(geometry.face_normal, geometry.face_loops):
-        for k in range(1, len(loop) - 1):
-            # tetrahedron x = inner + A xi over the canonical one: int xi = 1/24, int xi xi^T = S
-            a = (v[[loop[0], loop[k], loop[k + 1]]] - inner).T
-            det = np.linalg.det(a)
-            edge_sum = a.sum(axis=1)
-            volume += det / 6.0
-            first += det / 24.0 * (edge_sum + 4.0 * inner)
-            second += det * (a @ _CANONICAL_SECOND_MOMENT @ a.T
-                             + (np.outer(inner, edge_sum) + np.outer(edge_sum, inner)) / 24.0
-                             + np.outer(inner, inner) / 6.0)
+    fans = [(loop[0], loop[k], loop[k + 1]) for loop in geometry.face_loops
+            for k in range(1, len(loop) - 1)]
+    a = v[np.array(fans, dtype=np.int64)] - inner           # (n_tet, 3 corners, 3)
+    det = np.einsum("ti,ti->t", a[:, 0], np.cross(a[:, 1], a[:, 2]))
+    edge_sum = a.sum(axis=1)
+    volume = det.sum() / 6.0
+    weighted = det @ edge_sum
+    first = (weighted + 4.0 * det.sum() * inner) / 24.0
+    # A S A^T = (e e^T + sum_j a_j a_j^T) / 120 with e the sum of A's columns
+    second = ((np.einsum("t,ti,tj->ij", det, edge_sum, edge_sum)
+               + np.einsum("t,tki,tkj->ij", det, a, a)) / 120.0
+              + (np.outer(inner, weighted) + np.outer(weighted, inner)) / 24.0
+              + det.sum() * np.outer(inner, inner) / 6.0)
     return volume, first / volume, second
 
 

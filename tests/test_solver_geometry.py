@@ -63,6 +63,30 @@ def test_mass_properties_of_box_and_tetrahedron():
     assert np.allclose(second, (np.ones((3, 3)) + np.eye(3)) / 120)
 
 
+@pytest.mark.parametrize("seed", range(4))
+def test_mass_properties_of_random_hulls_match_trimesh(seed):
+    """Random convex polyhedra, off the origin: volume, centroid and second moment about the
+    origin as trimesh computes them from its own triangulation of the hull."""
+    import trimesh
+    rng = np.random.default_rng(seed)
+    points = rng.normal(size=(30, 3)) * [1.0, 2.0, 0.5] + rng.normal(size=3) * 3.0
+    geo = convex_geometry(points)
+    volume, centroid, second = mass_properties(geo)
+    mesh = trimesh.convex.convex_hull(points)
+    assert volume == pytest.approx(mesh.volume, rel=1e-12)
+    assert np.allclose(centroid, mesh.center_mass, rtol=0, atol=1e-12 * np.abs(points).max())
+    # trimesh's inertia is about the centre of mass (density 1): J = tr(C) I - C there
+    c = second - volume * np.outer(centroid, centroid)
+    inertia = np.trace(c) * np.eye(3) - c
+    assert np.allclose(inertia, mesh.moment_inertia, rtol=1e-10, atol=1e-12 * np.abs(inertia).max())
+    # every face a planar convex polygon, counter-clockwise about its outward normal
+    for n, d, loop in zip(geo.face_normal, geo.face_offset, geo.face_loops):
+        p = geo.vertices[loop]
+        assert np.allclose(p @ n, d, atol=1e-12 * np.abs(points).max())
+        turns = np.cross(p - np.roll(p, 1, axis=0), np.roll(p, -1, axis=0) - p) @ n
+        assert np.all(turns > 0)
+
+
 def test_faces_are_merged_polygons_counter_clockwise():
     geo = convex_geometry(synthetic.box_vertices([0, 0, 0], HALF, synthetic.rotation([1, 2, 3], 0.7)))
     assert len(geo.face_loops) == 6 and len(geo.edges) == 12
