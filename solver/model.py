@@ -79,17 +79,27 @@ def convex_geometry(points, where="shape"):
             firsts.append(i)
             members.append(set(corners[i]))
     normals = normal_all[firsts]
-    loops = []
-    for n, verts in zip(normals, members):
-        idx = np.array(sorted(verts), dtype=np.int64)
-        p = vertices[idx]
-        c = p.mean(axis=0)
-        e1 = p[0] - c
-        e1 /= np.linalg.norm(e1)
-        e2 = np.array([n[1] * e1[2] - n[2] * e1[1], n[2] * e1[0] - n[0] * e1[2],
-                       n[0] * e1[1] - n[1] * e1[0]])
-        angle = np.arctan2((p - c) @ e2, (p - c) @ e1)
-        loops.append(idx[np.argsort(angle)])
+    # each face's vertices in counter-clockwise order: by angle about the face's vertex mean c,
+    # from its lowest-numbered vertex, in the plane's frame (e1, n x e1); all faces at once
+    face_of, vertex_of = [], []
+    for f, verts in enumerate(members):
+        ordered = sorted(verts)
+        face_of.extend([f] * len(ordered))
+        vertex_of.extend(ordered)
+    face_of = np.array(face_of, dtype=np.int64)
+    vertex_of = np.array(vertex_of, dtype=np.int64)
+    count = np.bincount(face_of, minlength=len(firsts))
+    p = vertices[vertex_of]
+    c = np.stack([np.bincount(face_of, p[:, k], len(firsts)) for k in range(3)], axis=1)
+    c /= count[:, None]
+    ends = np.cumsum(count)
+    e1 = p[ends - count] - c
+    e1 /= np.sqrt(np.einsum("ij,ij->i", e1, e1))[:, None]
+    e2 = np.cross(normals, e1)
+    d = p - c[face_of]
+    angle = np.arctan2(np.einsum("ij,ij->i", d, e2[face_of]),
+                       np.einsum("ij,ij->i", d, e1[face_of]))
+    loops = np.split(vertex_of[np.lexsort((angle, face_of))], ends[:-1])
     face_normal = normals.copy()
     face_offset = np.einsum("ij,ij->i", face_normal, vertices[[l[0] for l in loops]])
     edge_map = {}
