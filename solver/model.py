@@ -30,8 +30,6 @@ COPLANAR_COS_TOLERANCE = 1e-9
 
 DOF_DYNAMIC, DOF_BLOCKED, DOF_IMPOSED = 0, 1, 2
 
-_CANONICAL_SECOND_MOMENT = (np.ones((3, 3)) + np.eye(3)) / 120.0
-
 
 @dataclass
 class ShapeGeometry:
@@ -100,7 +98,7 @@ def convex_geometry(points, where="shape"):
     angle = np.arctan2(np.einsum("ij,ij->i", d, e2[face_of]),
                        np.einsum("ij,ij->i", d, e1[face_of]))
     loops = np.split(vertex_of[np.lexsort((angle, face_of))], ends[:-1])
-    face_normal = normals.copy()
+    face_normal = normals
     face_offset = np.einsum("ij,ij->i", face_normal, vertices[[l[0] for l in loops]])
     edge_map = {}
     for f, loop in enumerate(loops):
