@@ -147,9 +147,9 @@ def bench_one(name, scene_path, warmup, steps):
               f"{brute / ours_detect:.1f}x faster")
     else:
         print(f"  baseline   all-pairs narrow phase ~{1e3 * brute:.0f} ms for "
-              f"~{draw * len(pairs):.3g} pairs, timed on {len(pairs)} drawn at random ({brute_count} points among them, "
-              f"~{draw * brute_count:.0f} in all; ours found {engine.n_contact}): detection is "
-              f"~{brute / ours_detect:.1f}x faster")
+              f"~{draw * len(pairs):.3g} pairs, timed on {len(pairs)} drawn at random "
+              f"({brute_count} points among them, ~{draw * brute_count:.0f} in all; ours found "
+              f"{engine.n_contact}): detection is ~{brute / ours_detect:.1f}x faster")
     return total / steps
 
 
