@@ -521,9 +521,11 @@ def test_anderson_acceleration_takes_fewer_sweeps_on_a_column_of_cubes():
 
 def test_anderson_iterates_ignore_contacts_that_stay_open():
     """Contacts without impulse that never close (w_N large and positive) take no part in
-    Anderson's extrapolation (solver.nlgs._anderson_step skips quiet contacts): interleaved in a
-    column of cubes, the other contacts' impulses, the velocities and the sweeps are those of
-    the column alone, to the last bit."""
+    Anderson's extrapolation: interleaved in a column of cubes, the other contacts' impulses,
+    the velocities and the sweeps are those of the column alone, to the last bit. (An invariant
+    of the method, which solver.nlgs._anderson_step's skipping of quiet contacts must keep; the
+    skipping itself gives the same bits as processing them, so this test does not tell them
+    apart.)"""
     results = []
     for n_open in (0, 24):
         problem, v = cube_column(6)
