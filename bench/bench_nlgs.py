@@ -286,10 +286,11 @@ def run_ours_matrix_free(body, tolerance, max_sweeps, cohesion=None, **options):
                 options.get("skip_open", True), options.get("acceleration", 0),
                 options.get("point_form", True))
     extrapolate = options.get("extrapolate", False)
+    islands = options.get("islands", True)
 
     def arguments(r, v, stats):
         return (body.body_a, body.body_b, body.Ha, body.Hb, body.inv_mass, v, body.w, body.mu,
-                cohesion, r, tolerance, max_sweeps, *settings, stats, extrapolate)
+                cohesion, r, tolerance, max_sweeps, *settings, stats, extrapolate, islands)
 
     solve = compiled_entry(solve_nlgs, *arguments(np.zeros((n_c, 3)), body.v_free.copy(),
                                                   np.zeros(2, dtype=np.int64)))
@@ -300,7 +301,7 @@ def run_ours_matrix_free(body, tolerance, max_sweeps, cohesion=None, **options):
         start = time.process_time()
         for args in inputs:
             sweeps, _ = solve(*args)
-        return time.process_time() - start, (sweeps, args[-2], args[9])
+        return time.process_time() - start, (sweeps, args[-3], args[9])
 
     seconds, (sweeps, stats, r) = best_of(solve_batch)
     r[:, 0] += cohesion
@@ -480,6 +481,9 @@ def main(argv=None):
                              "runs")
     parser.add_argument("--extrapolate", action="store_true",
                         help="drift extrapolation in our runs (solver.nlgs._drift_step)")
+    parser.add_argument("--no-islands", action="store_true",
+                        help="one global solve even where the contacts form several islands "
+                             "(solver.nlgs._solve_islands, matrix-free with Anderson)")
     parser.add_argument("--tolerances", type=float, nargs="+", default=list(TOLERANCES))
     parser.add_argument("--skip-assembled", action="store_true",
                         help="time only Siconos and our matrix-free path (long runs to 1e-6)")
@@ -499,7 +503,7 @@ def main(argv=None):
     args = parser.parse_args(argv)
     options = dict(relaxation=args.relaxation, ordering=args.ordering,
                    check_every=args.check_every, acceleration=args.acceleration,
-                   extrapolate=args.extrapolate)
+                   extrapolate=args.extrapolate, islands=not args.no_islands)
     _warm_up()
     header = (f"{'problem':34s} {'n_c':>6s} {'solver':12s} {'tol':>7s} {'sweeps':>7s} "
               f"{'seconds':>9s} {'error':>9s} {'Mupd/s':>7s} {'x Sicon':>7s}")

@@ -65,6 +65,13 @@ of 163), each sweep costing 1.1-1.4 times a plain one (1.26 on the 8x8x8 pile, 1
 24x24x6 one, since the body velocities follow their own history instead of a scatter of every
 contact's move).
 
+Islands (``islands``, matrix-free, natural-map norm with Anderson; ``_solve_islands``): when no
+moving body links some contacts to the others the problem splits into independent ones; if
+there are several and none holds over ISLAND_LARGEST of the contacts, each is swept alone with
+its own Anderson fit (every sweep) until it meets its share of the tolerance. Spheres-i099 (137
+islands) reaches 1e-4 in 1,392 local solves instead of 4,964 and 1e-6 in 2,174 instead of
+8,449; Box_Stacks (31) in 569 instead of 1,035 and 674 instead of 1,511 (README).
+
 Drift extrapolation (``extrapolate``, both paths; ``_drift_step``): every DRIFT_STRIDE sweeps,
 a steady drift of r (the statuses admit no solution on a hyperstatic problem, and r creeps along
 a null direction of W) is jumped to the next contact-status change: FCLIB's spheres-in-a-box to
@@ -646,10 +653,16 @@ def _resync(point, rows, bodies, v, v_start, ia, ib, none, r):
 @jit
 def _rows_natural_map_sums(point, rows, v, ia, ib, r):
     """(sum |F|^2, sum |u|^2, sum |r'|^2) over the contacts, from the rows."""
+    return _rows_natural_map_sums_range(point, rows, v, ia, ib, r, 0, rows.shape[0])
+
+
+@jit(inline="always")
+def _rows_natural_map_sums_range(point, rows, v, ia, ib, r, lo, hi):
+    """``_rows_natural_map_sums`` over the rows lo:hi."""
     sum_f = 0.0
     sum_u = 0.0
     sum_r = 0.0
-    for c in range(rows.shape[0]):
+    for c in range(lo, hi):
         u0, u1, u2 = _row_velocity(point, rows, c, v, ia[c], ib[c])
         r0 = r[c, 0] + rows[c, ROW_COHESION]
         f0, f1, f2 = natural_map_residual(r0, r[c, 1], r[c, 2], u0, u1, u2, rows[c, ROW_MU])
@@ -716,6 +729,14 @@ def _maxm_error(acc):
 @jit
 def _sweep(order, point, rows, bodies, v, ia, ib, none, r, relaxation, idle, sweep, skip_open,
            maxm, acc):
+    """``_sweep_body``, compiled once as a function of its own (the global loop's sweep)."""
+    return _sweep_body(order, point, rows, bodies, v, ia, ib, none, r, relaxation, idle, sweep,
+                       skip_open, maxm, acc)
+
+
+@jit(inline="always")
+def _sweep_body(order, point, rows, bodies, v, ia, ib, none, r, relaxation, idle, sweep,
+                skip_open, maxm, acc):
     """One Gauss-Seidel sweep over the contacts in ``order``; returns (sum |dr|^2, sum |r|^2,
     local solves done). With ``maxm`` the 'Maxm' sums are accumulated into ``acc``.
 
@@ -804,6 +825,42 @@ ANDERSON_REGULARISATION = 1e-12
 # v is recomputed from r (v_free + M^-1 H r) after this many Anderson moves of v, and before a
 # converged check is believed: the moves' rounding (~1e-13 of |v| each) never accumulates
 ANDERSON_RESYNC = 32
+
+
+@jit(inline="always")
+def _anderson_coefficients(gram, cols, count, b, L, gamma):
+    """gamma[:count] = (G + regularisation)^-1 b for G = gram[cols, cols] of the count stored
+    columns, by Cholesky (L: (>= count, >= count) scratch). Returns 1 when solved, -1 when G is
+    zero (nothing to fit), 0 when the regularised G is not positive definite."""
+    trace = 0.0
+    for i in range(count):
+        trace += gram[cols[i], cols[i]]
+    if not trace > 0.0:
+        return -1
+    for i in range(count):
+        for l in range(i + 1):
+            acc = gram[cols[i], cols[l]]
+            if i == l:
+                acc += ANDERSON_REGULARISATION * trace
+            for t in range(l):
+                acc -= L[i, t] * L[l, t]
+            if i == l:
+                if not acc > 0.0:
+                    return 0
+                L[i, i] = math.sqrt(acc)
+            else:
+                L[i, l] = acc / L[l, l]
+    for i in range(count):
+        acc = b[i]
+        for t in range(i):
+            acc -= L[i, t] * gamma[t]
+        gamma[i] = acc / L[i, i]
+    for i in range(count - 1, -1, -1):
+        acc = gamma[i]
+        for t in range(i + 1, count):
+            acc -= L[t, i] * gamma[t]
+        gamma[i] = acc / L[i, i]
+    return 1
 
 
 @jit
@@ -920,38 +977,13 @@ def _anderson_step(r, r_start, cohesion_of, mu_of, history, prev, gram, state, q
     state[1] = (j + 1) % m
     if nf2 == 0.0:
         return -1
-    trace = 0.0
-    for i in range(count):
-        trace += gram[cols[i], cols[i]]
-    if not trace > 0.0:
-        return -1
-    # Cholesky of the small SPD system (gram + regularisation) gamma = b
-    L = np.zeros((count, count))
-    for i in range(count):
-        for l in range(i + 1):
-            acc = gram[cols[i], cols[l]]
-            if i == l:
-                acc += ANDERSON_REGULARISATION * trace
-            for t in range(l):
-                acc -= L[i, t] * L[l, t]
-            if i == l:
-                if not acc > 0.0:
-                    state[0] = 0
-                    return -1
-                L[i, i] = math.sqrt(acc)
-            else:
-                L[i, l] = acc / L[l, l]
     gamma = np.empty(count)
-    for i in range(count):
-        acc = b[i]
-        for t in range(i):
-            acc -= L[i, t] * gamma[t]
-        gamma[i] = acc / L[i, i]
-    for i in range(count - 1, -1, -1):
-        acc = gamma[i]
-        for t in range(i + 1, count):
-            acc -= L[t, i] * gamma[t]
-        gamma[i] = acc / L[i, i]
+    solved = _anderson_coefficients(gram, cols, count, b, np.zeros((count, count)), gamma)
+    if solved < 0:
+        return -1
+    if solved == 0:
+        state[0] = 0
+        return -1
     for i in range(count):
         col = cols[i]
         gi = gamma[i]
@@ -1110,6 +1142,219 @@ STALL_FACTOR = 0.8
 MIN_RELAXATION = 0.5
 
 
+# Islands (``_contact_islands``, ``_solve_islands``): the contacts form independent problems when
+# no moving body links them (FCLIB's Box_Stacks: 31 boxes, each alone on the fixed ground; its
+# Spheres-i099: 137 clusters). A global Anderson fit mixes them under one set of coefficients
+# and every island is swept until the slowest one converges; solved one at a time, each island
+# gets its own fit and stops at its own share of the tolerance. Used for a natural-map solve with
+# Anderson acceleration when there are several islands and none holds more than
+# ISLAND_LARGEST of the contacts (a sample whose grains all touch is one island: unchanged).
+ISLAND_LARGEST = 0.5
+
+
+@jit
+def _contact_islands(slot_a, slot_b, n_b):
+    """(label, n_islands): the connected components of the contacts, two contacts being linked
+    when they share a body (slot_a, slot_b: positions among the n_b touched bodies, -1 = none);
+    labels 0.. in the order of each island's first contact."""
+    n_c = slot_a.shape[0]
+    parent = np.arange(n_b)
+    for c in range(n_c):
+        a = slot_a[c]
+        b = slot_b[c]
+        if a < 0 or b < 0:
+            continue
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        while parent[b] != b:
+            parent[b] = parent[parent[b]]
+            b = parent[b]
+        if a != b:
+            if a < b:
+                parent[b] = a
+            else:
+                parent[a] = b
+    body_label = np.full(n_b, -1, dtype=np.int64)
+    label = np.empty(n_c, dtype=np.int64)
+    n_islands = 0
+    for c in range(n_c):
+        x = slot_a[c] if slot_a[c] >= 0 else slot_b[c]
+        if x < 0:
+            # a contact between no bodies: an island of its own
+            label[c] = n_islands
+            n_islands += 1
+            continue
+        while parent[x] != x:
+            x = parent[x]
+        if body_label[x] < 0:
+            body_label[x] = n_islands
+            n_islands += 1
+        label[c] = body_label[x]
+    return label, n_islands
+
+
+@jit
+def _island_order(permutation, label, n_islands):
+    """(permutation grouped by island, start (n_islands + 1,)): the contacts of island k at
+    positions start[k]:start[k + 1], in the order ``permutation`` gives them."""
+    start = np.zeros(n_islands + 1, dtype=np.int64)
+    for c in range(label.shape[0]):
+        start[label[c] + 1] += 1
+    for k in range(n_islands):
+        start[k + 1] += start[k]
+    fill = start[:n_islands].copy()
+    grouped = np.empty_like(permutation)
+    for p in range(permutation.shape[0]):
+        c = permutation[p]
+        k = label[c]
+        grouped[fill[k]] = c
+        fill[k] += 1
+    return grouped, start
+
+
+@jit(inline="always")
+def _island_resync(point, rows, bodies, v, v_start, ia, ib, none, r, lo, hi):
+    """v = v_start + M^-1 H r on the bodies of the rows lo:hi (an island: no other row moves
+    them)."""
+    for c in range(lo, hi):
+        if ia[c] >= 0:
+            v[ia[c]] = v_start[ia[c]]
+        if ib[c] >= 0:
+            v[ib[c]] = v_start[ib[c]]
+    for c in range(lo, hi):
+        if r[c, 0] != 0.0 or r[c, 1] != 0.0 or r[c, 2] != 0.0:
+            _row_scatter(point, rows, c, bodies, v, ia[c], ib[c], none, r[c, 0], r[c, 1],
+                         r[c, 2])
+
+
+@jit(inline="always")
+def _island_anderson(r, r_start, lo, hi, cohesion_of, mu_of, history, prev, gram, L, gamma,
+                     rhs, cols, state):
+    """``_anderson_step`` on the rows lo:hi alone, every sweep, without the velocity history
+    (the caller resyncs the island's bodies, ``_island_resync``). state : (4,) float64 as
+    there [stored columns, ring position, previous |f|^2, 1 once called], reset per island;
+    L (m, m), gamma and rhs (m,) float64 and cols (m,) int64: scratch. Returns True when r
+    was moved."""
+    m = gram.shape[0]
+    count = int(state[0])
+    j = int(state[1])
+    seen = state[3] != 0.0
+    if count < m:
+        count += 1
+    nf2 = 0.0
+    for c in range(lo, hi):
+        for k in range(3):
+            f = r[c, k] - r_start[c, k]
+            nf2 += f * f
+    restart = seen and nf2 > state[2]
+    state[2] = nf2
+    state[3] = 1.0
+    if restart or not seen:
+        state[0] = 0
+        for c in range(lo, hi):
+            for k in range(3):
+                prev[c, 0, k] = r[c, k] - r_start[c, k]
+                prev[c, 1, k] = r[c, k]
+        return False
+    # ring positions of the stored columns, newest (j) first
+    for i in range(count):
+        cols[i] = j - i if j >= i else j - i + m
+    # the new column and its products with the stored ones
+    for c in range(lo, hi):
+        for k in range(3):
+            g = r[c, k]
+            f = g - r_start[c, k]
+            history[c, j, k] = f - prev[c, 0, k]
+            history[c, m + j, k] = g - prev[c, 1, k]
+            prev[c, 0, k] = f
+            prev[c, 1, k] = g
+    for i in range(count):
+        col = cols[i]
+        dot = 0.0
+        b = 0.0
+        for c in range(lo, hi):
+            for k in range(3):
+                h = history[c, col, k]
+                dot += history[c, j, k] * h
+                b += h * prev[c, 0, k]
+        gram[j, col] = dot
+        gram[col, j] = dot
+        rhs[i] = b
+    state[0] = count
+    state[1] = (j + 1) % m
+    if nf2 == 0.0:
+        return False
+    solved = _anderson_coefficients(gram, cols, count, rhs, L, gamma)
+    if solved < 0:
+        return False
+    if solved == 0:
+        state[0] = 0
+        return False
+    for c in range(lo, hi):
+        x0 = r[c, 0]
+        x1 = r[c, 1]
+        x2 = r[c, 2]
+        for i in range(count):
+            col = m + cols[i]
+            x0 -= gamma[i] * history[c, col, 0]
+            x1 -= gamma[i] * history[c, col, 1]
+            x2 -= gamma[i] * history[c, col, 2]
+        coh = cohesion_of[c]
+        p0, p1, p2 = project_cone(x0 + coh, x1, x2, mu_of[c])
+        r[c, 0] = p0 - coh
+        r[c, 1] = p1
+        r[c, 2] = p2
+    return True
+
+
+@jit
+def _solve_islands(island_start, point, rows, bodies, v, v_start, ia, ib, none, r, r_start,
+                   relaxation, idle, skip_open, tol, max_sweeps, sum_q, cohesion_of, mu_of,
+                   history, prev, gram):
+    """Every island (rows island_start[k]:island_start[k + 1]) solved alone, to its share of
+    the tolerance: sweeps of its rows, a natural-map check of them after each, then an Anderson
+    step of its own (``_island_anderson``). Island k stops once its sum |F|^2 is within
+    tol^2 |q|^2 n_k / n_c, so that the whole problem's error is within tol (its denominator is
+    at least |q|). Returns (the most sweeps an island took, local solves, checks)."""
+    n_c = rows.shape[0]
+    m = gram.shape[0]
+    L = np.zeros((m, m))
+    gamma = np.zeros(m)
+    rhs = np.zeros(m)
+    cols = np.zeros(m, dtype=np.int64)
+    state = np.zeros(4)
+    order = np.arange(n_c)
+    most = 0
+    updates = 0
+    checks = 0
+    for k in range(island_start.shape[0] - 1):
+        lo = island_start[k]
+        hi = island_start[k + 1]
+        budget = tol * tol * sum_q * (hi - lo) / n_c
+        state[:] = 0.0
+        sweeps = 0
+        while sweeps < max_sweeps:
+            for c in range(lo, hi):
+                r_start[c, 0] = r[c, 0]
+                r_start[c, 1] = r[c, 1]
+                r_start[c, 2] = r[c, 2]
+            _, _, done = _sweep_body(order[lo:hi], point, rows, bodies, v, ia, ib, none, r,
+                                     relaxation, idle, sweeps, skip_open, False, gamma)
+            updates += done
+            sweeps += 1
+            checks += 1
+            if _rows_natural_map_sums_range(point, rows, v, ia, ib, r, lo, hi)[0] <= budget:
+                break
+            if sweeps < max_sweeps:
+                if _island_anderson(r, r_start, lo, hi, cohesion_of, mu_of, history, prev,
+                                    gram, L, gamma, rhs, cols, state):
+                    _island_resync(point, rows, bodies, v, v_start, ia, ib, none, r, lo, hi)
+        if sweeps > most:
+            most = sweeps
+    return most, updates, checks
+
+
 @jit
 def _adapt_relaxation(error, sweeps, best, best_sweep, relaxation):
     """Under-relax when the natural-map error stalls: when the best error has not halved for
@@ -1236,7 +1481,7 @@ def _change_error(norm_kind, sum_dr, sum_r, acc):
 @jit
 def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max_sweeps,
                relaxation, norm_kind, ordering=0, check_every=0, seed=0, skip_open=True,
-               acceleration=0, point_form=True, stats=None, extrapolate=False):
+               acceleration=0, point_form=True, stats=None, extrapolate=False, islands=True):
     """Matrix-free NLGS through body velocities (see the module docstring).
 
     body_a, body_b : (n_c,) int64, body index or -1 (no body).
@@ -1263,8 +1508,13 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
     stats : None, or (>= 2,) int64 receiving [local solves done, natural-map evaluations] and,
     if it has a third entry, the drift jumps made; extrapolate : every DRIFT_STRIDE sweeps, jump
     a steady drift of r to its next contact-status change (``_drift_step``; never within the
-    last DRIFT_STRIDE sweeps of ``max_sweeps``).
-    Returns (sweeps done, final error in the chosen norm).
+    last DRIFT_STRIDE sweeps of ``max_sweeps``); islands : with norm_kind 1 and Anderson
+    acceleration, solve each island of the contact graph alone when there are several and
+    none holds over ISLAND_LARGEST of the contacts (``_solve_islands``: each island checked
+    after each of its sweeps, up to ``max_sweeps`` each; check_every and extrapolate do not
+    apply there).
+    Returns (sweeps done, final error in the chosen norm); on islands the sweeps are the most
+    any island took.
     """
     n_c = Ha.shape[0]
     if n_c == 0:
@@ -1279,6 +1529,18 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
         permutation = np.random.permutation(n_c)
     else:
         permutation = np.arange(n_c)
+    island_start = np.zeros(0, dtype=np.int64)
+    if islands and norm_kind == NORM_NATURAL and acceleration == ACCELERATION_ANDERSON and \
+            n_c > 1:
+        label, n_islands = _contact_islands(slot_a, slot_b, n_b)
+        if n_islands > 1:
+            grouped, start = _island_order(permutation, label, n_islands)
+            largest = 0
+            for k in range(n_islands):
+                largest = max(largest, start[k + 1] - start[k])
+            if largest <= ISLAND_LARGEST * n_c:
+                permutation = grouped
+                island_start = start
     bodies = np.zeros((0, BODY_WIDTH))
     rows = np.zeros((0, POINT_WIDTH))
     rigid = False
@@ -1357,6 +1619,16 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
     last_check = 0
     # Anderson moves of v since it was last recomputed from r
     unsynced = 0
+    if island_start.shape[0] > 0:
+        sweeps, updates, checks = _solve_islands(island_start, point, rows, bodies, v_work,
+                                                 v_start, ia, ib, none, r_work, r_start,
+                                                 relaxation, idle, skip_open, tol, max_sweeps,
+                                                 sum_q, cohesion_work, mu_work, history, prev,
+                                                 gram)
+        sum_f, sum_u, sum_rr = _rows_natural_map_sums(point, rows, v_work, ia, ib, r_work)
+        checks += 1
+        error = _relative_error(sum_f, sum_q, sum_u, sum_rr)
+        max_sweeps = 0      # the islands are solved: the global loop below is skipped
     while sweeps < max_sweeps:
         _next_order(order, sweeps, ordering)
         if acceleration == ACCELERATION_NNCG or (acceleration == ACCELERATION_ANDERSON and

@@ -385,7 +385,7 @@ def test_gated_early_checks_stop_as_checking_every_sweep_does_with_fewer_checks(
     sweep costs 17 checks; the adaptive schedule, its early checks held back by the sweep's
     change (``solver.nlgs._check_due``), stops within two sweeps of it with at most a third of
     the checks (3 since the gate; 11 with the rate predictions before it), on an answer that
-    meets the tolerance."""
+    meets the tolerance. (One global solve: its 137 islands are not solved apart here.)"""
     problem = read_problem(DATA / "Spheres-i099-356-679.hdf5")
     body = body_form(problem)
     W, q, mu = reference_local(DATA / "Spheres-i099-356-679.hdf5")
@@ -396,7 +396,7 @@ def test_gated_early_checks_stop_as_checking_every_sweep_does_with_fewer_checks(
         stats = np.zeros(2, dtype=np.int64)
         sweeps, error = solve_nlgs(body.body_a, body.body_b, body.Ha, body.Hb, body.inv_mass, v,
                                    body.w, body.mu, np.zeros(mu.size), r, 1e-4, 1000, 1.0, 1, 4,
-                                   check_every, 0, True, 2, True, stats, False)
+                                   check_every, 0, True, 2, True, stats, False, False)
         assert contract_error_numpy(W, q, mu, r) <= 1e-4
         runs[check_every] = (int(sweeps), int(stats[1]))
     (every, every_checks), (predicted, predicted_checks) = runs[1], runs[0]

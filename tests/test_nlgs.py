@@ -9,7 +9,8 @@ import pytest
 from solver.jit import compiled_entry
 from solver.local import solve_local_coulomb, symmetric_inverse
 from solver.nlgs import (CHECK_GATE, DRIFT_OVERSHOOT, DRIFT_STRIDE, PREDICT_UNTIL, _check_due,
-                         _check_interval, _cone_exit, _drift_step, _generic_rows, _point_rows,
+                         _check_interval, _cone_exit, _contact_islands, _drift_step,
+                         _generic_rows, _point_rows,
                          _predicted_interval, _rigid_bodies,
                          natural_map_error, solve_nlgs, solve_nlgs_assembled)
 
@@ -737,6 +738,118 @@ def test_bodies_no_contact_touches_keep_v_free_and_change_nothing(point_form):
     assert results[0][:2] == results[1][:2]
     assert np.array_equal(results[0][2], results[1][2])
     assert np.array_equal(results[0][3], results[1][3])
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_contact_islands_are_the_connected_components_of_the_contact_graph(seed):
+    """solver.nlgs._contact_islands against scipy's connected components of the graph whose
+    nodes are contacts and bodies, each contact linked to its (one or two) bodies: two contacts
+    share a label iff a chain of shared bodies joins them; -1 (no body) links nothing."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    rng = np.random.default_rng(seed)
+    n_b, n_c = 40, 60
+    slot_a = rng.integers(-1, n_b, size=n_c)
+    slot_b = rng.integers(-1, n_b, size=n_c)
+    slot_a[rng.random(n_c) < 0.5] = -1                   # half the contacts on the ground
+    slot_b[:3] = -1
+    slot_a[:3] = -1                                       # contacts touching no body at all
+    label, n_islands = _contact_islands(slot_a.astype(np.int64), slot_b.astype(np.int64), n_b)
+    edges = [(c, n_c + b) for c in range(n_c) for b in (slot_a[c], slot_b[c]) if b >= 0]
+    i, j = np.array(edges).T
+    graph = coo_matrix((np.ones(i.size), (i, j)), shape=(n_c + n_b, n_c + n_b))
+    _, reference = connected_components(graph, directed=False)
+    reference = reference[:n_c]
+    assert n_islands == np.unique(reference).size
+    same = label[:, None] == label[None, :]
+    assert np.array_equal(same, reference[:, None] == reference[None, :])
+    # labels numbered in the order of each island's first contact
+    firsts = [np.flatnonzero(label == k)[0] for k in range(n_islands)]
+    assert firsts == sorted(firsts)
+
+
+def disjoint_union(problems):
+    """One problem made of several with disjoint bodies (their contacts interleaved at random):
+    its contact graph has (at least) one island per part."""
+    offset = 0
+    parts = {key: [] for key in problems[0]}
+    for problem in problems:
+        for key, value in problem.items():
+            if key in ("body_a", "body_b"):
+                value = np.where(value >= 0, value + offset, -1)
+            parts[key].append(value)
+        offset += problem["inv_mass"].shape[0]
+    joined = {key: np.concatenate(value) for key, value in parts.items()}
+    shuffle = np.random.default_rng(9).permutation(joined["mu"].size)
+    for key, value in joined.items():
+        if key != "inv_mass":
+            joined[key] = np.ascontiguousarray(value[shuffle])
+    return joined, shuffle
+
+
+def test_islands_solved_apart_match_the_dense_reference():
+    """Three random problems on disjoint bodies (one cohesive), contacts interleaved: with
+    Anderson and the natural-map norm each island is solved alone (``_solve_islands``), and the
+    answer is the dense projected fixed point of the whole, v = v_free + M^-1 H r, within the
+    tolerance computed independently."""
+    cases = [random_case(seed, n_body=5, n_contact=8, mu_range=(0.05, 0.3)) for seed in (0, 1, 2)]
+    cases[2][0]["cohesion"][:] = 0.3
+    problem, shuffle = disjoint_union([case[0] for case in cases])
+    n_body = problem["inv_mass"].shape[0]
+    H, inv_mass, W = dense_delassus(problem, n_body)
+    v_free = np.concatenate([case[4] for case in cases])
+    q = H.T @ v_free.ravel() + problem["w"].ravel()
+    shift = np.zeros(q.size)
+    shift[0::3] = problem["cohesion"]
+    q_shifted = q - W @ shift
+    reference = dense_projected_fixed_point(W, q_shifted, problem["mu"])
+    runs = {}
+    for islands in (True, False):
+        p = {k: x.copy() for k, x in problem.items()}
+        v = v_free.copy()
+        stats = np.zeros(2, dtype=np.int64)
+        sweeps, error = solve_nlgs(p["body_a"], p["body_b"], p["Ha"], p["Hb"], p["inv_mass"],
+                                   v, p["w"], p["mu"], p["cohesion"], p["r"], 1e-12, 20000, 1.0,
+                                   1, 4, 0, 0, True, 2, True, stats, False, islands)
+        assert error <= 1e-12
+        r_shifted = p["r"].copy()
+        r_shifted[:, 0] += p["cohesion"]
+        u = (W @ r_shifted.ravel() + q_shifted).reshape(-1, 3)
+        scale = max(np.linalg.norm(q), np.linalg.norm(r_shifted), np.linalg.norm(u))
+        assert np.linalg.norm(natural_residual_numpy(r_shifted, u, p["mu"])) <= 1e-12 * scale
+        assert np.allclose(r_shifted.ravel(), reference, atol=1e-7 * np.abs(reference).max())
+        assert np.allclose(v.ravel(), v_free.ravel() + inv_mass @ H @ p["r"].ravel())
+        runs[islands] = (int(sweeps), int(stats[0]), int(stats[1]))
+    # the island path checks each island after each of its sweeps: more checks than sweeps
+    assert runs[True][2] > runs[True][0] and runs[False][2] < runs[False][0], runs
+
+
+def test_islands_solved_apart_take_fewer_local_solves_on_independent_columns():
+    """Twelve columns of one to four cubes on the fixed floor, contacts interleaved: solved
+    island by island (each with its own Anderson fit and its share of the tolerance), every
+    column carries its weight on the floor and the solve takes fewer local solves than one
+    global Anderson solve (4,005 against 12,319 when written)."""
+    columns = [cube_column(1 + k % 4) for k in range(12)]
+    for k, (column, v) in enumerate(columns):
+        v[:, :2] *= 1.0 + 0.1 * k
+    problem, shuffle = disjoint_union([column for column, _ in columns])
+    v_free = np.concatenate([v for _, v in columns])
+    heights = np.concatenate([np.full(4 * (1 + k % 4), k) for k in range(12)])[shuffle]
+    floor = (problem["body_a"] < 0)
+    solves = {}
+    for islands in (True, False):
+        p = {k: x.copy() for k, x in problem.items()}
+        v = v_free.copy()
+        stats = np.zeros(2, dtype=np.int64)
+        sweeps, error = solve_nlgs(p["body_a"], p["body_b"], p["Ha"], p["Hb"], p["inv_mass"],
+                                   v, p["w"], p["mu"], p["cohesion"], p["r"], 1e-8, 100000, 1.0,
+                                   1, 4, 0, 0, True, 2, True, stats, False, islands)
+        assert error <= 1e-8
+        for k in range(12):
+            carried = p["r"][floor & (heights == k), 0].sum()
+            assert carried == pytest.approx((1 + k % 4) * GRAVITY * STEP, rel=1e-5)
+        solves[islands] = int(stats[0])
+    assert solves[True] < 0.5 * solves[False], solves
 
 
 def maxm_numpy(W, r_before, r_after):
