@@ -1218,10 +1218,13 @@ def _island_resync(point, rows, bodies, v, v_start, ia, ib, none, r, lo, hi):
     """v = v_start + M^-1 H r on the bodies of the rows lo:hi (an island: no other row moves
     them)."""
     for c in range(lo, hi):
-        if ia[c] >= 0:
-            v[ia[c]] = v_start[ia[c]]
-        if ib[c] >= 0:
-            v[ib[c]] = v_start[ib[c]]
+        a = ia[c]
+        b = ib[c]
+        for k in range(6):
+            if a >= 0:
+                v[a, k] = v_start[a, k]
+            if b >= 0:
+                v[b, k] = v_start[b, k]
     for c in range(lo, hi):
         if r[c, 0] != 0.0 or r[c, 1] != 0.0 or r[c, 2] != 0.0:
             _row_scatter(point, rows, c, bodies, v, ia[c], ib[c], none, r[c, 0], r[c, 1],
