@@ -828,6 +828,31 @@ ANDERSON_RESYNC = 32
 
 
 @jit(inline="always")
+def _ring_position(state, m):
+    """(columns this call will use, ring position of its new column, whether a call came
+    before) from an Anderson state [stored columns, ring position, previous |f|^2, seen]."""
+    count = int(state[0])
+    if count < m:
+        count += 1
+    return count, int(state[1]), state[3] != 0.0
+
+
+@jit(inline="always")
+def _extrapolated(r, history, c, m, cols, gamma, count):
+    """Contact c's g - dG gamma (three floats): r[c] minus the stored dG columns (history[c, m +
+    cols[i]]) weighted by gamma."""
+    x0 = r[c, 0]
+    x1 = r[c, 1]
+    x2 = r[c, 2]
+    for i in range(count):
+        col = m + cols[i]
+        x0 -= gamma[i] * history[c, col, 0]
+        x1 -= gamma[i] * history[c, col, 1]
+        x2 -= gamma[i] * history[c, col, 2]
+    return x0, x1, x2
+
+
+@jit(inline="always")
 def _anderson_coefficients(gram, cols, count, b, L, gamma):
     """gamma[:count] = (G + regularisation)^-1 b for G = gram[cols, cols] of the count stored
     columns, by Cholesky (L: (>= count, >= count) scratch). Returns 1 when solved, -1 when G is
@@ -897,11 +922,7 @@ def _anderson_step(r, r_start, cohesion_of, mu_of, history, prev, gram, state, q
     -1."""
     m = gram.shape[0]
     n_c = r.shape[0]
-    count = int(state[0])
-    j = int(state[1])
-    seen = state[3] != 0.0
-    if count < m:
-        count += 1
+    count, j, seen = _ring_position(state, m)
     # ring positions of the stored columns, newest (j) first
     cols = np.empty(count, dtype=np.int64)
     for i in range(count):
@@ -994,14 +1015,7 @@ def _anderson_step(r, r_start, cohesion_of, mu_of, history, prev, gram, state, q
     for c in range(n_c):
         if quiet[c] > m:
             continue
-        x0 = r[c, 0]
-        x1 = r[c, 1]
-        x2 = r[c, 2]
-        for i in range(count):
-            col = m + cols[i]
-            x0 -= gamma[i] * history[c, col, 0]
-            x1 -= gamma[i] * history[c, col, 1]
-            x2 -= gamma[i] * history[c, col, 2]
+        x0, x1, x2 = _extrapolated(r, history, c, m, cols, gamma, count)
         coh = cohesion_of[c]
         mu_c = mu_of[c]
         if math.sqrt(x1 * x1 + x2 * x2) <= mu_c * (x0 + coh):
@@ -1240,11 +1254,7 @@ def _island_anderson(r, r_start, lo, hi, cohesion_of, mu_of, history, prev, gram
     L (m, m), gamma and rhs (m,) float64 and cols (m,) int64: scratch. Returns True when r
     was moved."""
     m = gram.shape[0]
-    count = int(state[0])
-    j = int(state[1])
-    seen = state[3] != 0.0
-    if count < m:
-        count += 1
+    count, j, seen = _ring_position(state, m)
     nf2 = 0.0
     for c in range(lo, hi):
         for k in range(3):
@@ -1295,14 +1305,7 @@ def _island_anderson(r, r_start, lo, hi, cohesion_of, mu_of, history, prev, gram
         state[0] = 0
         return False
     for c in range(lo, hi):
-        x0 = r[c, 0]
-        x1 = r[c, 1]
-        x2 = r[c, 2]
-        for i in range(count):
-            col = m + cols[i]
-            x0 -= gamma[i] * history[c, col, 0]
-            x1 -= gamma[i] * history[c, col, 1]
-            x2 -= gamma[i] * history[c, col, 2]
+        x0, x1, x2 = _extrapolated(r, history, c, m, cols, gamma, count)
         coh = cohesion_of[c]
         p0, p1, p2 = project_cone(x0 + coh, x1, x2, mu_of[c])
         r[c, 0] = p0 - coh

@@ -787,6 +787,18 @@ def disjoint_union(problems):
     return joined, shuffle
 
 
+def solve_copy(problem, v_free, tol, max_sweeps, islands):
+    """(problem copy holding r, v, sweeps, error, stats) of one Anderson natural-map solve
+    (ordering 4), with or without the islands solved apart."""
+    p = {k: x.copy() for k, x in problem.items()}
+    v = v_free.copy()
+    stats = np.zeros(2, dtype=np.int64)
+    sweeps, error = solve_nlgs(p["body_a"], p["body_b"], p["Ha"], p["Hb"], p["inv_mass"], v,
+                               p["w"], p["mu"], p["cohesion"], p["r"], tol, max_sweeps, 1.0, 1, 4,
+                               0, 0, True, 2, True, stats, False, islands)
+    return p, v, sweeps, error, stats
+
+
 def test_islands_solved_apart_match_the_dense_reference():
     """Three random problems on disjoint bodies (one cohesive), contacts interleaved: with
     Anderson and the natural-map norm each island is solved alone (``_solve_islands``), and the
@@ -805,12 +817,7 @@ def test_islands_solved_apart_match_the_dense_reference():
     reference = dense_projected_fixed_point(W, q_shifted, problem["mu"])
     runs = {}
     for islands in (True, False):
-        p = {k: x.copy() for k, x in problem.items()}
-        v = v_free.copy()
-        stats = np.zeros(2, dtype=np.int64)
-        sweeps, error = solve_nlgs(p["body_a"], p["body_b"], p["Ha"], p["Hb"], p["inv_mass"],
-                                   v, p["w"], p["mu"], p["cohesion"], p["r"], 1e-12, 20000, 1.0,
-                                   1, 4, 0, 0, True, 2, True, stats, False, islands)
+        p, v, sweeps, error, stats = solve_copy(problem, v_free, 1e-12, 20000, islands)
         assert error <= 1e-12
         r_shifted = p["r"].copy()
         r_shifted[:, 0] += p["cohesion"]
@@ -838,12 +845,7 @@ def test_islands_solved_apart_take_fewer_local_solves_on_independent_columns():
     floor = (problem["body_a"] < 0)
     solves = {}
     for islands in (True, False):
-        p = {k: x.copy() for k, x in problem.items()}
-        v = v_free.copy()
-        stats = np.zeros(2, dtype=np.int64)
-        sweeps, error = solve_nlgs(p["body_a"], p["body_b"], p["Ha"], p["Hb"], p["inv_mass"],
-                                   v, p["w"], p["mu"], p["cohesion"], p["r"], 1e-8, 100000, 1.0,
-                                   1, 4, 0, 0, True, 2, True, stats, False, islands)
+        p, v, sweeps, error, stats = solve_copy(problem, v_free, 1e-8, 100000, islands)
         assert error <= 1e-8
         for k in range(12):
             carried = p["r"][floor & (heights == k), 0].sum()
