@@ -437,7 +437,7 @@ def _warm_up():
     r = np.zeros((1, 3))
     solve_nlgs(np.full(1, -1, dtype=np.int64), body, np.zeros_like(H), H, inv_mass, v,
                np.zeros((1, 3)), np.full(1, 0.5), np.zeros(1), r, 1e-8, 10, 1.0, NORM_NATURAL,
-               0, 0, 0, True, 0, True, None, False)
+               0, 0, 0, True, 0, True, None, False, True)
     solve_nlgs_assembled(np.array([0, 1], dtype=np.int64), body, np.eye(3)[None].copy(),
                          np.array([[-1.0, 0.1, 0.0]]), np.full(1, 0.5), np.zeros((1, 3)), 1e-8,
                          10, 1.0, NORM_NATURAL, 0, 0, 0, True, None, False)
@@ -452,11 +452,12 @@ def contract_error(local, r):
 
 
 def solve_problem(problem, tolerance=1e-6, max_sweeps=100000, path="auto", relaxation=1.0,
-                  ordering=0, check_every=0, acceleration=0, extrapolate=False):
+                  ordering=0, check_every=0, acceleration=0, extrapolate=False, islands=True):
     """Solve a Local/GlobalProblem from zero; returns Solution (error on the local form).
     ``acceleration`` (1 = NNCG momentum, 2 = Anderson) applies to the matrix-free path only;
     ``extrapolate`` (jump a steady drift of the sweeps to its next status change,
-    ``solver.nlgs._drift_step``) to both."""
+    ``solver.nlgs._drift_step``) to both; ``islands`` (matrix-free with Anderson: the islands
+    of the contact graph solved apart, ``solver.nlgs._solve_islands``)."""
     _warm_up()
     n_c = problem.n_contact
     body = body_form(problem) if isinstance(problem, GlobalProblem) and path != "assembled" \
@@ -472,7 +473,7 @@ def solve_problem(problem, tolerance=1e-6, max_sweeps=100000, path="auto", relax
         sweeps, _ = solve_nlgs(body.body_a, body.body_b, body.Ha, body.Hb, body.inv_mass, v,
                                body.w, body.mu, cohesion, r, tolerance, max_sweeps, relaxation,
                                NORM_NATURAL, ordering, check_every, 0, True, acceleration,
-                               True, None, extrapolate)
+                               True, None, extrapolate, islands)
         seconds = time.perf_counter() - start
         used = "matrix-free"
     else:
@@ -523,6 +524,10 @@ def main(argv=None):
                         help="every 200 sweeps, jump a steady drift of the impulses (a "
                              "hyperstatic problem whose contact statuses admit no solution) "
                              "to the next contact-status change")
+    parser.add_argument("--no-islands", action="store_true",
+                        help="with --acceleration anderson on the matrix-free path: one global "
+                             "solve even where the contacts form several independent islands "
+                             "(by default each is solved alone, to its share of the tolerance)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--save-reactions", metavar="R.npy",
                         help="write r as a (contacts, 3) float64 .npy")
@@ -541,7 +546,7 @@ def main(argv=None):
                                  args.relaxation,
                                  acceleration={"none": 0, "nncg": 1, "anderson": 2}[
                                      args.acceleration],
-                                 extrapolate=args.extrapolate)
+                                 extrapolate=args.extrapolate, islands=not args.no_islands)
     except FormatError as error:
         print(error, file=sys.stderr)
         return 2

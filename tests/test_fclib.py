@@ -380,6 +380,39 @@ def test_drift_extrapolation_solves_the_hyperstatic_problems_where_nsgs_crawls(n
     assert code == 0 and error <= 1e-6 and sweeps <= 10000
 
 
+def test_fclib_command_solves_islands_apart_unless_told_not_to(tmp_path, capsys):
+    """Box_Stacks (31 boxes, each alone on the ground) with Anderson to 1e-6: by default each
+    island is solved alone (11 sweeps at most when written), with --no-islands in one global
+    solve (16 sweeps); both answers meet the tolerance, checked on the condensed local problem
+    independently."""
+    name = "Box_Stacks-i0122-82-5.hdf5"
+    W, q, mu = reference_local(DATA / name)
+    sweeps = {}
+    for flag in ("", "--no-islands"):
+        reactions = tmp_path / f"r{flag}.npy"
+        code, out, err = run_cli(capsys, DATA / name, "--tolerance", "1e-6", "--json",
+                                 "--acceleration", "anderson", "--save-reactions", reactions,
+                                 *([flag] if flag else []))
+        report = json.loads(out)
+        assert code == 0 and report["path"] == "matrix-free"
+        assert contract_error_numpy(W, q, mu, np.load(reactions)) <= 1e-6
+        sweeps[flag] = report["iterations"]
+    assert sweeps[""] < sweeps["--no-islands"], sweeps
+
+
+def test_warm_up_compiles_the_kernel_the_timed_solve_runs():
+    """The FCLIB command's timed solve must not compile: ``_warm_up`` calls solve_nlgs with the
+    argument types solve_problem passes (a new trailing argument once left it out, and Box_Stacks
+    read 66 ms for a 0.2 ms solve)."""
+    from solver.fclib import _warm_up, solve_problem
+    _warm_up()
+    before = set(solve_nlgs.signatures)
+    problem = read_problem(DATA / "Box_Stacks-i0122-82-5.hdf5")
+    for acceleration in (0, 2):
+        solve_problem(problem, 1e-4, acceleration=acceleration)
+    assert set(solve_nlgs.signatures) == before
+
+
 def test_gated_early_checks_stop_as_checking_every_sweep_does_with_fewer_checks():
     """Spheres-i099 reaches 1e-4 in 17 sweeps (random order, Anderson): checking after every
     sweep costs 17 checks; the adaptive schedule, its early checks held back by the sweep's
