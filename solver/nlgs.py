@@ -1345,6 +1345,7 @@ def _solve_islands(island_start, point, rows, bodies, v, v_start, ia, ib, none, 
                 r_start[c, 0] = r[c, 0]
                 r_start[c, 1] = r[c, 1]
                 r_start[c, 2] = r[c, 2]
+            # no 'Maxm' sums (maxm False): the acc argument is not touched
             _, _, done = _sweep_body(order[lo:hi], point, rows, bodies, v, ia, ib, none, r,
                                      relaxation, idle, sweeps, skip_open, False, gamma)
             updates += done
