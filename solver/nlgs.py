@@ -1164,6 +1164,7 @@ MIN_RELAXATION = 0.5
 # Anderson acceleration when there are several islands and none holds more than
 # ISLAND_LARGEST of the contacts (a sample whose grains all touch is one island: unchanged).
 ISLAND_LARGEST = 0.5
+ISLAND_CHECK_EVERY = 8
 
 
 @jit
@@ -1319,10 +1320,15 @@ def _solve_islands(island_start, point, rows, bodies, v, v_start, ia, ib, none, 
                    relaxation, idle, skip_open, tol, max_sweeps, sum_q, cohesion_of, mu_of,
                    history, prev, gram):
     """Every island (rows island_start[k]:island_start[k + 1]) solved alone, to its share of
-    the tolerance: sweeps of its rows, a natural-map check of them after each, then an Anderson
-    step of its own (``_island_anderson``). Island k stops once its sum |F|^2 is within
-    tol^2 |q|^2 n_k / n_c, so that the whole problem's error is within tol (its denominator is
-    at least |q|). Returns (the most sweeps an island took, local solves, checks)."""
+    the tolerance: sweeps of its rows, a natural-map check of them, then an Anderson step of its
+    own (``_island_anderson``). Island k stops once its sum |F|^2 is within tol^2 |q|^2 n_k /
+    n_c, so that the whole problem's error is within tol (its denominator is at least |q|). The
+    check follows a sweep whose sum |dr|^2 is within CHECK_GATE^2 times that share (a check
+    is about a third of a small island's sweep; Box_Stacks to 1e-4: 47 checks instead of 210,
+    the same 569 local solves; to 1e-6: 50 instead of 246, 680 local solves instead of 674),
+    and at least every ISLAND_CHECK_EVERY sweeps (an impulse drifting along a null direction
+    of W changes while the residual is small). Returns (the most sweeps an island took, local
+    solves, checks)."""
     n_c = rows.shape[0]
     m = gram.shape[0]
     L = np.zeros((m, m))
@@ -1338,6 +1344,7 @@ def _solve_islands(island_start, point, rows, bodies, v, v_start, ia, ib, none, 
         lo = island_start[k]
         hi = island_start[k + 1]
         budget = tol * tol * sum_q * (hi - lo) / n_c
+        gate = CHECK_GATE * CHECK_GATE * budget
         state[:] = 0.0
         sweeps = 0
         while sweeps < max_sweeps:
@@ -1346,13 +1353,14 @@ def _solve_islands(island_start, point, rows, bodies, v, v_start, ia, ib, none, 
                 r_start[c, 1] = r[c, 1]
                 r_start[c, 2] = r[c, 2]
             # no 'Maxm' sums (maxm False): the acc argument is not touched
-            _, _, done = _sweep_body(order[lo:hi], point, rows, bodies, v, ia, ib, none, r,
-                                     relaxation, idle, sweeps, skip_open, False, gamma)
+            change, _, done = _sweep_body(order[lo:hi], point, rows, bodies, v, ia, ib, none,
+                                          r, relaxation, idle, sweeps, skip_open, False, gamma)
             updates += done
             sweeps += 1
-            checks += 1
-            if _rows_natural_map_sums_range(point, rows, v, ia, ib, r, lo, hi)[0] <= budget:
-                break
+            if change <= gate or sweeps % ISLAND_CHECK_EVERY == 0 or sweeps == max_sweeps:
+                checks += 1
+                if _rows_natural_map_sums_range(point, rows, v, ia, ib, r, lo, hi)[0] <= budget:
+                    break
             if sweeps < max_sweeps:
                 if _island_anderson(r, r_start, lo, hi, cohesion_of, mu_of, history, prev,
                                     gram, L, gamma, rhs, cols, state):

@@ -827,8 +827,10 @@ def test_islands_solved_apart_match_the_dense_reference():
         assert np.allclose(r_shifted.ravel(), reference, atol=1e-7 * np.abs(reference).max())
         assert np.allclose(v.ravel(), v_free.ravel() + inv_mass @ H @ p["r"].ravel())
         runs[islands] = (int(sweeps), int(stats[0]), int(stats[1]))
-    # the island path checks each island after each of its sweeps: more checks than sweeps
-    assert runs[True][2] > runs[True][0] and runs[False][2] < runs[False][0], runs
+    # the island path checks each of the three islands at least once, the global one its own
+    # schedule (one check when written, after 18 sweeps); the islands take fewer local solves
+    # (161 against 278 when written)
+    assert runs[True][2] >= 3 and runs[True][1] < runs[False][1], runs
 
 
 def test_islands_solved_apart_take_fewer_local_solves_on_independent_columns():
