@@ -356,6 +356,18 @@ def test_stall_recovery_never_triggers_where_the_solve_converges(name):
     assert error <= 1e-6 and stats[2] == 0
 
 
+def with_and_without(capsys, tmp_path, name, flag, *options):
+    """{"": run, flag: run} of the FCLIB command to 1e-6 on problem ``name`` with ``options``,
+    each run (exit code, JSON report, the saved reactions)."""
+    runs = {}
+    for given in ("", flag):
+        reactions = tmp_path / f"r{given}.npy"
+        code, out, err = run_cli(capsys, DATA / name, "--tolerance", "1e-6", "--json", *options,
+                                 "--save-reactions", reactions, *([given] if given else []))
+        runs[given] = (code, json.loads(out), np.load(reactions))
+    return runs
+
+
 @pytest.mark.parametrize("name, path", [("spheres-in-a-box-98-i10000-256-10.hdf5", "matrix-free"),
                                         ("BoxesStack1-i100000-32.hdf5.dat", "assembled")])
 def test_drift_extrapolation_solves_the_hyperstatic_problems_where_nsgs_crawls(name, path,
@@ -364,15 +376,11 @@ def test_drift_extrapolation_solves_the_hyperstatic_problems_where_nsgs_crawls(n
     takes 119,119 sweeps to 1e-6 on spheres-in-a-box); jumping the drift to its next status
     change gets there in about 8,000-8,500."""
     reports = {}
-    for flag in ("", "--extrapolate"):
-        reactions = tmp_path / f"r{flag}.npy"
-        code, out, err = run_cli(capsys, DATA / name, "--tolerance", "1e-6", "--json",
-                                 "--max-sweeps", "20000", "--save-reactions", reactions,
-                                 *([flag] if flag else []))
-        report = json.loads(out)
+    W, q, mu = reference_local(DATA / name)
+    for flag, (code, report, r) in with_and_without(capsys, tmp_path, name, "--extrapolate",
+                                                    "--max-sweeps", "20000").items():
         assert report["path"] == path
-        W, q, mu = reference_local(DATA / name)
-        error = contract_error_numpy(W, q, mu, np.load(reactions))
+        error = contract_error_numpy(W, q, mu, r)
         assert report["error"] == pytest.approx(error, rel=1e-6)
         reports[flag] = (code, report["iterations"], error)
     assert reports[""][0] == 1 and reports[""][2] > 1e-6      # capped at 20,000 sweeps
@@ -388,14 +396,10 @@ def test_fclib_command_solves_islands_apart_unless_told_not_to(tmp_path, capsys)
     name = "Box_Stacks-i0122-82-5.hdf5"
     W, q, mu = reference_local(DATA / name)
     sweeps = {}
-    for flag in ("", "--no-islands"):
-        reactions = tmp_path / f"r{flag}.npy"
-        code, out, err = run_cli(capsys, DATA / name, "--tolerance", "1e-6", "--json",
-                                 "--acceleration", "anderson", "--save-reactions", reactions,
-                                 *([flag] if flag else []))
-        report = json.loads(out)
+    for flag, (code, report, r) in with_and_without(capsys, tmp_path, name, "--no-islands",
+                                                    "--acceleration", "anderson").items():
         assert code == 0 and report["path"] == "matrix-free"
-        assert contract_error_numpy(W, q, mu, np.load(reactions)) <= 1e-6
+        assert contract_error_numpy(W, q, mu, r) <= 1e-6
         sweeps[flag] = report["iterations"]
     assert sweeps[""] < sweeps["--no-islands"], sweeps
 
