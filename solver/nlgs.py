@@ -69,8 +69,8 @@ Islands (``islands``, matrix-free, natural-map norm with Anderson; ``_solve_isla
 moving body links some contacts to the others the problem splits into independent ones; if
 there are several and none holds over ISLAND_LARGEST of the contacts, each is swept alone with
 its own Anderson fit (every sweep) until it meets its share of the tolerance. Spheres-i099 (137
-islands) reaches 1e-4 in 1,392 local solves instead of 4,964 and 1e-6 in 2,174 instead of
-8,449; Box_Stacks (31) in 569 instead of 1,035 and 674 instead of 1,511 (README).
+islands) reaches 1e-4 in 1,406 local solves instead of 4,964 and 1e-6 in 2,185 instead of
+8,449; Box_Stacks (31) in 569 instead of 1,035 and 680 instead of 1,511 (README).
 
 Drift extrapolation (``extrapolate``, both paths; ``_drift_step``): every DRIFT_STRIDE sweeps,
 a steady drift of r (the statuses admit no solution on a hyperstatic problem, and r creeps along
