@@ -1526,8 +1526,9 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
     last DRIFT_STRIDE sweeps of ``max_sweeps``); islands : with norm_kind 1 and Anderson
     acceleration, solve each island of the contact graph alone when there are several and
     none holds over ISLAND_LARGEST of the contacts (``_solve_islands``: each island checked
-    after each of its sweeps, up to ``max_sweeps`` each; check_every and extrapolate do not
-    apply there).
+    after each sweep whose change is small and at least every ISLAND_CHECK_EVERY sweeps, up to
+    ``max_sweeps`` each; each island is swept forward over its rows in the solve's
+    permutation, so orderings 1-3, check_every and extrapolate do not apply there).
     Returns (sweeps done, final error in the chosen norm); on islands the sweeps are the most
     any island took.
     """
