@@ -46,7 +46,8 @@ SINGULAR_RATIO = 1e-12
 def project_cone(r_n, r_t1, r_t2, mu):
     """Euclidean projection of (r_n, r_t1, r_t2) on the Coulomb cone {|r_T| <= mu r_N}."""
     norm_t = math.sqrt(r_t1 * r_t1 + r_t2 * r_t2)
-    if norm_t <= mu * r_n:
+    # r_n >= 0 follows from the first test unless mu = 0 and r_T = 0
+    if norm_t <= mu * r_n and r_n >= 0.0:
         return r_n, r_t1, r_t2
     if mu * norm_t <= -r_n:
         return 0.0, 0.0, 0.0

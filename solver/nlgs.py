@@ -1330,7 +1330,7 @@ def _cone_projection_jacobian(z0, z1, z2, mu, P):
     """P (3, 3) = the derivative of ``project_cone`` at z, branch by branch as it projects."""
     norm_t = math.sqrt(z1 * z1 + z2 * z2)
     P[:, :] = 0.0
-    if norm_t <= mu * z0:
+    if norm_t <= mu * z0 and z0 >= 0.0:
         P[0, 0] = 1.0
         P[1, 1] = 1.0
         P[2, 2] = 1.0

@@ -106,7 +106,7 @@ def contract_error_numpy(W, q, mu, r):
     for c in range(x.shape[0]):
         normal, tangent = x[c, 0], x[c, 1:]
         norm_t = np.linalg.norm(tangent)
-        if norm_t <= mu[c] * normal:
+        if norm_t <= mu[c] * normal and normal >= 0.0:
             projected[c] = x[c]
         elif mu[c] * norm_t <= -normal:
             projected[c] = 0.0

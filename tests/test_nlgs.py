@@ -23,7 +23,7 @@ def project_cone_numpy(x, mu):
     """Projection on {|x_T| <= mu x_N}, rows of x (n, 3), written independently of the kernel."""
     out = x.copy()
     norm_t = np.linalg.norm(x[:, 1:], axis=1)
-    inside = norm_t <= mu * x[:, 0]
+    inside = (norm_t <= mu * x[:, 0]) & (x[:, 0] >= 0.0)
     polar = mu * norm_t <= -x[:, 0]
     mid = ~inside & ~polar
     a = (mu[mid] * norm_t[mid] + x[mid, 0]) / (1.0 + mu[mid] ** 2)
@@ -161,6 +161,20 @@ def test_frictionless_contact_carries_no_tangential_impulse():
     run(problem, v)
     assert np.allclose(problem["r"][:, 1:], 0.0)
     assert v[0, 0] == pytest.approx(0.3)
+
+
+def test_frictionless_contact_lifting_straight_off_has_zero_error_at_once():
+    """mu = 0, a cube moving straight up: r = 0 solves it, and the natural-map error is 0 (the
+    cone {r_T = 0, r_N >= 0} projects a negative normal to 0; it used to be kept, an error of
+    |u_N| that no sweep could lower, so the solve ran to its sweep cap)."""
+    problem = cube_on_floor()
+    problem["mu"][:] = 0.0
+    v = np.zeros((1, 6))
+    v[0, 2] = GRAVITY * STEP
+    sweeps, error = run(problem, v, max_sweeps=50)
+    assert error == 0.0 and sweeps <= 2
+    assert np.all(problem["r"] == 0.0)
+    assert project_cone(-1.0, 0.0, 0.0, 0.0) == (0.0, 0.0, 0.0)
 
 
 def test_blocked_tangential_dofs_slide_with_the_imposed_slip_or_stick_at_zero():
