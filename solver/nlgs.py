@@ -1357,8 +1357,8 @@ def _cone_projection_jacobian(z0, z1, z2, mu, P):
 @jit(inline="always")
 def _newton_residual(n_k, W, q, x, mu, rho, u, G, J, P, jacobian):
     """u = W x + q, G = x - P_K(x - rho (u + mu |u_T| e_N)) contact by contact and, with
-    ``jacobian``, J = dG/dx (a generalised derivative). Returns (|G|^2, |F|^2), F the same map
-    with rho = 1: the CONTRACT's."""
+    ``jacobian``, J = dG/dx (a generalised derivative). Returns (|G|^2, |F|^2, |x|^2, |u|^2), F
+    the same map with rho = 1: the CONTRACT's."""
     n = 3 * n_k
     for i in range(n):
         s = q[i]
@@ -1367,6 +1367,8 @@ def _newton_residual(n_k, W, q, x, mu, rho, u, G, J, P, jacobian):
         u[i] = s
     g2 = 0.0
     f2 = 0.0
+    sum_x = 0.0
+    sum_u = 0.0
     for i in range(n_k):
         b = 3 * i
         m = mu[i]
@@ -1375,6 +1377,8 @@ def _newton_residual(n_k, W, q, x, mu, rho, u, G, J, P, jacobian):
         u0, u1, u2 = u[b], u[b + 1], u[b + 2]
         f0, f1, f2_ = natural_map_residual(x0, x1, x2, u0, u1, u2, m)
         f2 += f0 * f0 + f1 * f1 + f2_ * f2_
+        sum_x += x0 * x0 + x1 * x1 + x2 * x2
+        sum_u += u0 * u0 + u1 * u1 + u2 * u2
         norm_ut = math.sqrt(u1 * u1 + u2 * u2)
         z0 = x0 - h * (u0 + m * norm_ut)
         z1 = x1 - h * u1
@@ -1398,7 +1402,7 @@ def _newton_residual(n_k, W, q, x, mu, rho, u, G, J, P, jacobian):
                 J[b + a, col] = h * (pa0 * W[b, col] + pa1 * W[b + 1, col] + pa2 * W[b + 2, col])
             for l in range(3):
                 J[b + a, b + l] += (1.0 if a == l else 0.0) - P[a, l]
-    return g2, f2
+    return g2, f2, sum_x, sum_u
 
 
 @jit(inline="always")
@@ -1448,11 +1452,19 @@ def _solve_pivoted(n, A, b, x, pivot_column):
 
 
 @jit(inline="always")
-def _island_newton(point, rows, bodies, v, v_start, ia, ib, none, r, lo, hi, budget,
-                   iterations_max, W, q, x, xt, u, G, J, dx, perm, mu, rho, P):
+def _island_budget(share, sum_q, r_done, u_done, sum_u, sum_r):
+    """An island's bound on its sum |F|^2: share = tol^2 n_k / n_c of the squared scale
+    max(|q|^2, |r'|^2, |u|^2) known so far, r_done and u_done summed over the islands already
+    solved, sum_r and sum_u over this one (its final values if it stops here)."""
+    return share * max(sum_q, r_done + sum_r, u_done + sum_u)
+
+
+@jit(inline="always")
+def _island_newton(point, rows, bodies, v, v_start, ia, ib, none, r, lo, hi, share, sum_q,
+                   r_done, u_done, iterations_max, W, q, x, xt, u, G, J, dx, perm, mu, rho, P):
     """Newton iterates on the island of rows lo:hi from its current r, until its sum |F|^2 is
-    within ``budget`` (see above). r is left at the last iterate projected on the cones, v
-    resynced to it. Returns (iterations, natural-map evaluations, budget met)."""
+    within its budget (``_island_budget``). r is left at the last iterate projected on the
+    cones, v resynced to it. Returns (iterations, natural-map evaluations, budget met)."""
     n_k = hi - lo
     n = 3 * n_k
     _island_delassus(point, rows, bodies, v, v_start, ia, ib, none, lo, hi, W, q, u)
@@ -1471,10 +1483,10 @@ def _island_newton(point, rows, bodies, v, v_start, ia, ib, none, r, lo, hi, bud
         if coh != 0.0:
             for i in range(n):
                 q[i] -= W[i, 3 * j] * coh
-    g2, f2 = _newton_residual(n_k, W, q, x, mu, rho, u, G, J, P, True)
+    g2, f2, sum_x, sum_u = _newton_residual(n_k, W, q, x, mu, rho, u, G, J, P, True)
     evaluations = 1
     iterations = 0
-    met = f2 <= budget
+    met = f2 <= _island_budget(share, sum_q, r_done, u_done, sum_u, sum_x)
     while not met and iterations < iterations_max:
         for i in range(n):
             xt[i] = -G[i]
@@ -1484,7 +1496,8 @@ def _island_newton(point, rows, bodies, v, v_start, ia, ib, none, r, lo, hi, bud
         for _ in range(NEWTON_HALVINGS):
             for i in range(n):
                 xt[i] = x[i] + step * dx[i]
-            trial_g2, trial_f2 = _newton_residual(n_k, W, q, xt, mu, rho, u, G, J, P, True)
+            trial_g2, trial_f2, sum_x, sum_u = _newton_residual(n_k, W, q, xt, mu, rho, u, G,
+                                                                J, P, True)
             evaluations += 1
             if trial_g2 <= (1.0 - NEWTON_ARMIJO * step) * g2:
                 accepted = True
@@ -1496,7 +1509,7 @@ def _island_newton(point, rows, bodies, v, v_start, ia, ib, none, r, lo, hi, bud
         for i in range(n):
             x[i] = xt[i]
         g2 = trial_g2
-        met = trial_f2 <= budget
+        met = trial_f2 <= _island_budget(share, sum_q, r_done, u_done, sum_u, sum_x)
     for i in range(n_k):
         c = lo + i
         coh = rows[c, ROW_COHESION]
@@ -1594,9 +1607,11 @@ def _solve_islands(island_start, point, rows, bodies, v, v_start, ia, ib, none, 
                    history, prev, gram):
     """Every island (rows island_start[k]:island_start[k + 1]) solved alone, to its share of
     the tolerance: sweeps of its rows, a natural-map check of them, then an Anderson step of its
-    own (``_island_anderson``). Island k stops once its sum |F|^2 is within tol^2 |q|^2 n_k /
-    n_c, so that the whole problem's error is within tol (its denominator is at least |q|). The
-    check follows a sweep whose sum |dr|^2 is within CHECK_GATE^2 times that share (a check
+    own (``_island_anderson``). Island k stops once its sum |F|^2 is within tol^2 S_k n_k / n_c,
+    S_k = max(|q|^2, |r'|^2, |u|^2) over the islands solved so far and this one's current sums
+    (``_island_budget``): S_k never exceeds the final scale, so the whole problem's error is
+    within tol. (With |q|^2 alone an island whose impulses dominate could not meet its share:
+    test_hyperstatic_islands_of_every_scale_meet_a_tight_tolerance.) The check follows a sweep whose sum |dr|^2 is within CHECK_GATE^2 times that share (a check
     is about a third of a small island's sweep; Box_Stacks to 1e-4: 47 checks instead of 210,
     the same 569 local solves; to 1e-6: 50 instead of 246, 680 local solves instead of 674),
     and at least every ISLAND_CHECK_EVERY sweeps (an impulse drifting along a null direction
@@ -1628,25 +1643,31 @@ def _solve_islands(island_start, point, rows, bodies, v, v_start, ia, ib, none, 
     most = 0
     updates = 0
     checks = 0
+    r_done = 0.0
+    u_done = 0.0
     for k in range(island_start.shape[0] - 1):
         lo = island_start[k]
         hi = island_start[k + 1]
-        budget = tol * tol * sum_q * (hi - lo) / n_c
-        gate = CHECK_GATE * CHECK_GATE * budget
+        share = tol * tol * (hi - lo) / n_c
+        # the gate follows the budget of the island's last check, at first a lower bound of it
+        gate = CHECK_GATE * CHECK_GATE * share * max(sum_q, r_done, u_done)
         state[:] = 0.0
         sweeps = 0
         if 1 < hi - lo <= ISLAND_NEWTON_MAX and _island_body_count(ia, ib, none, lo, hi) < hi - lo:
             iterations, evaluations, met = _island_newton(
-                point, rows, bodies, v, v_start, ia, ib, none, r, lo, hi, budget,
-                min(NEWTON_ITERATIONS, max_sweeps), W, q, x, xt, u, G, J, dx, perm, mu_k, rho,
-                P)
+                point, rows, bodies, v, v_start, ia, ib, none, r, lo, hi, share, sum_q, r_done,
+                u_done, min(NEWTON_ITERATIONS, max_sweeps), W, q, x, xt, u, G, J, dx, perm, mu_k,
+                rho, P)
             sweeps = iterations
             updates += iterations * (hi - lo)
             checks += evaluations
             if met:
                 checks += 1
-                if _rows_natural_map_sums_range(point, rows, v, ia, ib, r, lo, hi)[0] <= budget:
+                f, su, sr = _rows_natural_map_sums_range(point, rows, v, ia, ib, r, lo, hi)
+                if f <= _island_budget(share, sum_q, r_done, u_done, su, sr):
                     most = max(most, sweeps)
+                    r_done += sr
+                    u_done += su
                     continue
         while sweeps < max_sweeps:
             for c in range(lo, hi):
@@ -1660,8 +1681,14 @@ def _solve_islands(island_start, point, rows, bodies, v, v_start, ia, ib, none, 
             sweeps += 1
             if change <= gate or sweeps % ISLAND_CHECK_EVERY == 0 or sweeps == max_sweeps:
                 checks += 1
-                if _rows_natural_map_sums_range(point, rows, v, ia, ib, r, lo, hi)[0] <= budget:
+                f, su, sr = _rows_natural_map_sums_range(point, rows, v, ia, ib, r, lo, hi)
+                budget = _island_budget(share, sum_q, r_done, u_done, su, sr)
+                if f <= budget or sweeps == max_sweeps:
+                    # (at the cap: the island's final sums)
+                    r_done += sr
+                    u_done += su
                     break
+                gate = CHECK_GATE * CHECK_GATE * budget
             if sweeps < max_sweeps:
                 if _island_anderson(r, r_start, lo, hi, cohesion_of, mu_of, history, prev,
                                     gram, L, gamma, rhs, cols, state):

@@ -921,6 +921,59 @@ def test_single_body_islands_are_solved_by_newton_steps_to_the_analytic_answer()
     assert runs[True][0] <= 8 and runs[True][1] < 0.25 * runs[False][1], runs
 
 
+def hyperstatic_islands(seed, n_island=40):
+    """(problem, v_free): n_island random islands of one or two bodies, each with more contacts
+    than bodies (at most four), w = 0; one island in five frictionless, one in three cohesive,
+    inverse masses scaled by 1e-3 to 1e3 from island to island; contacts interleaved."""
+    rng = np.random.default_rng(100 + seed)
+    parts, velocities = [], []
+    for i in range(n_island):
+        n_body = int(rng.integers(1, 3))
+        part = random_problem(rng, n_body=n_body, n_contact=int(rng.integers(n_body + 1, 5)),
+                              mu_range=(0.0, 1.2))
+        if n_body == 1:
+            part["body_a"][:] = -1
+            part["body_b"][:] = 0
+        part["w"][:] = 0.0
+        if i % 5 == 0:
+            part["mu"][:] = 0.0
+        if i % 3 == 0:
+            part["cohesion"][:] = rng.uniform(0.0, 0.5)
+        part["inv_mass"] *= 10.0 ** rng.uniform(-3.0, 3.0)
+        parts.append(part)
+        velocities.append(rng.normal(size=(n_body, 6)))
+    problem, _ = disjoint_union(parts)
+    return problem, np.concatenate(velocities)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 4])
+def test_hyperstatic_islands_of_every_scale_meet_a_tight_tolerance(seed):
+    """Forty random hyperstatic islands (``hyperstatic_islands``) solved island by island, by
+    Newton steps first: 1e-10 is met, checked independently on the dense problem, the impulses
+    stay in the cones (up to the rounding of r' - c), v = v_free + M^-1 H r. When written
+    every seed took at most 56 sweeps an island (618-708 contact updates in all), while one
+    global Anderson solve stalled at 8e-5 and 1.7e-4 on seeds 1 and 4 after 100,000 sweeps.
+    Each island's budget is a share of the scale max(|q|, |r'|, |u|) as known so far; with a
+    share of |q| alone, seed 0 with random w took 100,000 sweeps on an island whose impulses
+    dominate (1,496 with the scale, to 1e-6)."""
+    problem, v_free = hyperstatic_islands(seed)
+    H, inv_mass, W = dense_delassus(problem, v_free.shape[0])
+    q = H.T @ v_free.ravel()
+    shift = np.zeros(q.size)
+    shift[0::3] = problem["cohesion"]
+    p, v, sweeps, error, stats = solve_copy(problem, v_free, 1e-10, 100000, True)
+    assert error <= 1e-10 and sweeps <= 200, (sweeps, error)
+    r_shifted = p["r"].copy()
+    r_shifted[:, 0] += p["cohesion"]
+    u = (W @ r_shifted.ravel() + q - W @ shift).reshape(-1, 3)
+    scale = max(np.linalg.norm(q), np.linalg.norm(r_shifted), np.linalg.norm(u))
+    assert np.linalg.norm(natural_residual_numpy(r_shifted, u, p["mu"])) <= 1e-10 * scale
+    tangential = np.linalg.norm(r_shifted[:, 1:], axis=1)
+    rounding = 1e-15 * (p["cohesion"] + np.abs(r_shifted).max(axis=1))
+    assert np.all(tangential <= p["mu"] * r_shifted[:, 0] * (1 + 1e-12) + rounding)
+    assert np.allclose(v.ravel(), v_free.ravel() + inv_mass @ H @ p["r"].ravel())
+
+
 def test_pivoted_elimination_solves_regular_and_consistent_singular_systems():
     """``_solve_pivoted`` on the leading n x n of larger scratch arrays: numpy's answer for a
     regular system; for a consistent system of rank 6 in 9 unknowns, an exact solution."""
