@@ -1496,8 +1496,9 @@ def _island_newton(point, rows, bodies, v, v_start, ia, ib, none, r, lo, hi, sha
         for _ in range(NEWTON_HALVINGS):
             for i in range(n):
                 xt[i] = x[i] + step * dx[i]
+            # the Jacobian waits for an accepted step that does not end the solve
             trial_g2, trial_f2, sum_x, sum_u = _newton_residual(n_k, W, q, xt, mu, rho, u, G,
-                                                                J, P, True)
+                                                                J, P, False)
             evaluations += 1
             if trial_g2 <= (1.0 - NEWTON_ARMIJO * step) * g2:
                 accepted = True
@@ -1510,6 +1511,8 @@ def _island_newton(point, rows, bodies, v, v_start, ia, ib, none, r, lo, hi, sha
             x[i] = xt[i]
         g2 = trial_g2
         met = trial_f2 <= _island_budget(share, sum_q, r_done, u_done, sum_u, sum_x)
+        if not met and iterations < iterations_max:
+            _newton_residual(n_k, W, q, x, mu, rho, u, G, J, P, True)
     for i in range(n_k):
         c = lo + i
         coh = rows[c, ROW_COHESION]
@@ -1605,20 +1608,21 @@ def _island_anderson(r, r_start, lo, hi, cohesion_of, mu_of, history, prev, gram
 def _solve_islands(island_start, point, rows, bodies, v, v_start, ia, ib, none, r, r_start,
                    relaxation, idle, skip_open, tol, max_sweeps, sum_q, cohesion_of, mu_of,
                    history, prev, gram):
-    """Every island (rows island_start[k]:island_start[k + 1]) solved alone, to its share of
-    the tolerance: sweeps of its rows, a natural-map check of them, then an Anderson step of its
-    own (``_island_anderson``). Island k stops once its sum |F|^2 is within tol^2 S_k n_k / n_c,
-    S_k = max(|q|^2, |r'|^2, |u|^2) over the islands solved so far and this one's current sums
+    """Every island (rows island_start[k]:island_start[k + 1]) solved alone, to its share of the
+    tolerance: sweeps of its rows, a natural-map check of them, then an Anderson step of its own
+    (``_island_anderson``). Island k stops once its sum |F|^2 is within tol^2 S_k n_k / n_c, S_k
+    = max(|q|^2, |r'|^2, |u|^2) over the islands solved so far and this one's current sums
     (``_island_budget``): S_k never exceeds the final scale, so the whole problem's error is
     within tol. (With |q|^2 alone an island whose impulses dominate could not meet its share:
-    test_hyperstatic_islands_of_every_scale_meet_a_tight_tolerance.) The check follows a sweep whose sum |dr|^2 is within CHECK_GATE^2 times that share (a check
-    is about a third of a small island's sweep; Box_Stacks to 1e-4: 47 checks instead of 210,
-    the same 569 local solves; to 1e-6: 50 instead of 246, 680 local solves instead of 674),
-    and at least every ISLAND_CHECK_EVERY sweeps (an impulse drifting along a null direction
-    of W changes while the residual is small). An island of 2 to ISLAND_NEWTON_MAX contacts
-    touching fewer bodies takes Newton steps first (``_island_newton``): each counts as a sweep
-    and as n_k local solves, each of its residuals as a check. Returns (the most sweeps an
-    island took, local solves, checks)."""
+    test_hyperstatic_islands_of_every_scale_meet_a_tight_tolerance.) The check follows a sweep
+    whose sum |dr|^2 is within CHECK_GATE^2 times that share (a check is about a third of a
+    small island's sweep; Box_Stacks to 1e-4: 47 checks instead of 210, the same 569 local
+    solves; to 1e-6: 50 instead of 246, 680 local solves instead of 674), and at least every
+    ISLAND_CHECK_EVERY sweeps (an impulse drifting along a null direction of W changes while the
+    residual is small). An island of 2 to ISLAND_NEWTON_MAX contacts touching fewer bodies takes
+    Newton steps first (``_island_newton``): each counts as a sweep and as n_k local solves,
+    each of its residuals as a check. Returns (the most sweeps an island took, local solves,
+    checks)."""
     n_c = rows.shape[0]
     m = gram.shape[0]
     L = np.zeros((m, m))
