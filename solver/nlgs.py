@@ -70,7 +70,10 @@ moving body links some contacts to the others the problem splits into independen
 there are several and none holds over ISLAND_LARGEST of the contacts, each is swept alone with
 its own Anderson fit (every sweep) until it meets its share of the tolerance. Spheres-i099 (137
 islands) reaches 1e-4 in 1,406 local solves instead of 4,964 and 1e-6 in 2,185 instead of
-8,449; Box_Stacks (31) in 569 instead of 1,035 and 680 instead of 1,511 (README).
+8,449. A hyperstatic island (2 to ISLAND_NEWTON_MAX contacts on fewer bodies) takes
+semismooth Newton steps on its dense Delassus matrix first (``_island_newton``): Box_Stacks'
+31 boxes on the ground reach 1e-4 in 126 contact updates (569 with the sweeps, 1,035 in one
+global solve) and 1e-6 in 138 (680, 1,511; README).
 
 Drift extrapolation (``extrapolate``, both paths; ``_drift_step``): every DRIFT_STRIDE sweeps,
 a steady drift of r (the statuses admit no solution on a hyperstatic problem, and r creeps along
@@ -1859,8 +1862,9 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
     acceleration, solve each island of the contact graph alone when there are several and
     none holds over ISLAND_LARGEST of the contacts (``_solve_islands``: each island checked
     after each sweep whose change is small and at least every ISLAND_CHECK_EVERY sweeps, up to
-    ``max_sweeps`` each; each island is swept forward over its rows in the solve's
-    permutation, so orderings 1-3, check_every and extrapolate do not apply there).
+    ``max_sweeps`` each, hyperstatic ones by Newton steps first; each island is swept forward
+    over its rows in the solve's permutation, so orderings 1-3, check_every and extrapolate do
+    not apply there).
     Returns (sweeps done, final error in the chosen norm); on islands the sweeps are the most
     any island took.
     """
