@@ -828,6 +828,12 @@ ANDERSON_REGULARISATION = 1e-12
 # v is recomputed from r (v_free + M^-1 H r) after this many Anderson moves of v, and before a
 # converged check is believed: the moves' rounding (~1e-13 of |v| each) never accumulates
 ANDERSON_RESYNC = 32
+# Anderson's safeguard restarts on a growing |f|; a cycle keeps |f|. A natural-map check that
+# finds the error of one of the two checks before it, within this fraction, ends the
+# acceleration for the rest of the solve: plain sweeps (40 random hyperstatic islands in one
+# global solve, test_anderson_cycle_ends_in_plain_sweeps: the error stayed at 8.2e-5 over
+# 100,000 sweeps, a cycle of period 2, where plain sweeps reach 1e-14 in 635)
+ANDERSON_CYCLE = 1e-10
 
 
 @jit(inline="always")
@@ -1021,7 +1027,7 @@ def _anderson_step(r, r_start, cohesion_of, mu_of, history, prev, gram, state, q
         x0, x1, x2 = _extrapolated(r, history, c, m, cols, gamma, count)
         coh = cohesion_of[c]
         mu_c = mu_of[c]
-        if math.sqrt(x1 * x1 + x2 * x2) <= mu_c * (x0 + coh):
+        if math.sqrt(x1 * x1 + x2 * x2) <= mu_c * (x0 + coh) and x0 + coh >= 0.0:
             r[c, 0] = x0
             r[c, 1] = x1
             r[c, 2] = x2
@@ -1968,6 +1974,7 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
     drift_state = np.zeros(1)
     jumps = 0
     last_error = np.inf
+    error_before = np.inf
     last_check = 0
     # Anderson moves of v since it was last recomputed from r
     unsynced = 0
@@ -2011,6 +2018,14 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
                 error = _relative_error(sum_f, sum_q, sum_u, sum_rr)
             if error <= tol:
                 break
+            if acceleration == ACCELERATION_ANDERSON and \
+                    min(abs(error - last_error), abs(error - error_before)) <= \
+                    ANDERSON_CYCLE * error:
+                # the sweeps and Anderson's steps closed a cycle: plain sweeps from here
+                acceleration = 0
+                if unsynced:
+                    _resync(point, rows, bodies, v_work, v_start, ia, ib, none, r_work)
+                    unsynced = 0
             if acceleration != ACCELERATION_ANDERSON:
                 # with Anderson the relaxation stays: a new omega is a new sweep map, whose
                 # iterates the stored differences no longer describe (``_adapt_relaxation``)
@@ -2018,6 +2033,7 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
                                                                  best_sweep, relaxation)
             next_check = sweeps + _predicted_interval(check_every, sweeps, error, last_error,
                                                       last_check, tol, gated)
+            error_before = last_error
             last_error = error
             last_check = sweeps
         if acceleration == ACCELERATION_NNCG and sweeps < max_sweeps:

@@ -974,6 +974,27 @@ def test_hyperstatic_islands_of_every_scale_meet_a_tight_tolerance(seed):
     assert np.allclose(v.ravel(), v_free.ravel() + inv_mass @ H @ p["r"].ravel())
 
 
+def test_anderson_cycle_ends_in_plain_sweeps():
+    """One global Anderson solve of the islands of ``hyperstatic_islands(1)``: its sweeps and
+    Anderson steps fall into a cycle of period 2 (the error 8.2e-5 at every check for 100,000
+    sweeps when found, Anderson's safeguard watching a growing |f| only), which the repeated
+    error at a check now ends (ANDERSON_CYCLE): the plain sweeps that follow meet 1e-10,
+    checked independently, as plain sweeps from the start do (635 sweeps)."""
+    problem, v_free = hyperstatic_islands(1)
+    H, inv_mass, W = dense_delassus(problem, v_free.shape[0])
+    q = H.T @ v_free.ravel()
+    shift = np.zeros(q.size)
+    shift[0::3] = problem["cohesion"]
+    p, v, sweeps, error, stats = solve_copy(problem, v_free, 1e-10, 20000, False)
+    assert error <= 1e-10 and sweeps < 20000, (sweeps, error)
+    r_shifted = p["r"].copy()
+    r_shifted[:, 0] += p["cohesion"]
+    u = (W @ r_shifted.ravel() + q - W @ shift).reshape(-1, 3)
+    scale = max(np.linalg.norm(q), np.linalg.norm(r_shifted), np.linalg.norm(u))
+    assert np.linalg.norm(natural_residual_numpy(r_shifted, u, p["mu"])) <= 1e-10 * scale
+    assert np.allclose(v.ravel(), v_free.ravel() + inv_mass @ H @ p["r"].ravel())
+
+
 def test_pivoted_elimination_solves_regular_and_consistent_singular_systems():
     """``_solve_pivoted`` on the leading n x n of larger scratch arrays: numpy's answer for a
     regular system; for a consistent system of rank 6 in 9 unknowns, an exact solution."""
