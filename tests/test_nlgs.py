@@ -814,6 +814,33 @@ def solve_copy(problem, v_free, tol, max_sweeps, islands):
     return p, v, sweeps, error, stats
 
 
+def dense_shifted(problem, v_free):
+    """(H, inv_mass, W, q, q'): the dense form of a problem (``dense_delassus``), its free local
+    velocity q and q' = q - W c e_N, so that u = W r' + q' with r' = r + c e_N."""
+    H, inv_mass, W = dense_delassus(problem, v_free.shape[0])
+    q = H.T @ v_free.ravel() + problem["w"].ravel()
+    shift = np.zeros(q.size)
+    shift[0::3] = problem["cohesion"]
+    return H, inv_mass, W, q, q - W @ shift
+
+
+def assert_dense_solution(p, v, v_free, dense, tol):
+    """A solve's (p, v) on the dense problem ``dense_shifted`` gave: its natural-map error,
+    computed independently, within tol; r' in the cones (up to the rounding of r' - c);
+    v = v_free + M^-1 H r. Returns r'."""
+    H, inv_mass, W, q, q_shifted = dense
+    r_shifted = p["r"].copy()
+    r_shifted[:, 0] += p["cohesion"]
+    u = (W @ r_shifted.ravel() + q_shifted).reshape(-1, 3)
+    scale = max(np.linalg.norm(q), np.linalg.norm(r_shifted), np.linalg.norm(u))
+    assert np.linalg.norm(natural_residual_numpy(r_shifted, u, p["mu"])) <= tol * scale
+    tangential = np.linalg.norm(r_shifted[:, 1:], axis=1)
+    rounding = 1e-15 * (p["cohesion"] + np.abs(r_shifted).max(axis=1))
+    assert np.all(tangential <= p["mu"] * r_shifted[:, 0] * (1 + 1e-12) + rounding)
+    assert np.allclose(v.ravel(), v_free.ravel() + inv_mass @ H @ p["r"].ravel())
+    return r_shifted
+
+
 def test_islands_solved_apart_match_the_dense_reference():
     """Three random problems on disjoint bodies (one cohesive), contacts interleaved: with
     Anderson and the natural-map norm each island is solved alone (``_solve_islands``), and the
@@ -822,25 +849,15 @@ def test_islands_solved_apart_match_the_dense_reference():
     cases = [random_case(seed, n_body=5, n_contact=8, mu_range=(0.05, 0.3)) for seed in (0, 1, 2)]
     cases[2][0]["cohesion"][:] = 0.3
     problem, shuffle = disjoint_union([case[0] for case in cases])
-    n_body = problem["inv_mass"].shape[0]
-    H, inv_mass, W = dense_delassus(problem, n_body)
     v_free = np.concatenate([case[4] for case in cases])
-    q = H.T @ v_free.ravel() + problem["w"].ravel()
-    shift = np.zeros(q.size)
-    shift[0::3] = problem["cohesion"]
-    q_shifted = q - W @ shift
-    reference = dense_projected_fixed_point(W, q_shifted, problem["mu"])
+    dense = dense_shifted(problem, v_free)
+    reference = dense_projected_fixed_point(dense[2], dense[4], problem["mu"])
     runs = {}
     for islands in (True, False):
         p, v, sweeps, error, stats = solve_copy(problem, v_free, 1e-12, 20000, islands)
         assert error <= 1e-12
-        r_shifted = p["r"].copy()
-        r_shifted[:, 0] += p["cohesion"]
-        u = (W @ r_shifted.ravel() + q_shifted).reshape(-1, 3)
-        scale = max(np.linalg.norm(q), np.linalg.norm(r_shifted), np.linalg.norm(u))
-        assert np.linalg.norm(natural_residual_numpy(r_shifted, u, p["mu"])) <= 1e-12 * scale
+        r_shifted = assert_dense_solution(p, v, v_free, dense, 1e-12)
         assert np.allclose(r_shifted.ravel(), reference, atol=1e-7 * np.abs(reference).max())
-        assert np.allclose(v.ravel(), v_free.ravel() + inv_mass @ H @ p["r"].ravel())
         runs[islands] = (int(sweeps), int(stats[0]), int(stats[1]))
     # the island path checks each of the three islands at least once, the global one its own
     # schedule (one check when written, after 18 sweeps); the islands take fewer local solves
@@ -895,23 +912,12 @@ def test_single_body_islands_are_solved_by_newton_steps_to_the_analytic_answer()
     problem, shuffle = disjoint_union([cube for cube, _ in cubes])
     cube_of = shuffle // 4
     v_free = np.concatenate([v for _, v in cubes])
-    H, inv_mass, W = dense_delassus(problem, len(cubes))
-    q = H.T @ v_free.ravel() + problem["w"].ravel()
-    shift = np.zeros(q.size)
-    shift[0::3] = problem["cohesion"]
-    q_shifted = q - W @ shift
+    dense = dense_shifted(problem, v_free)
     runs = {}
     for islands in (True, False):
         p, v, sweeps, error, stats = solve_copy(problem, v_free, 1e-12, 20000, islands)
         assert error <= 1e-12
-        r_shifted = p["r"].copy()
-        r_shifted[:, 0] += p["cohesion"]
-        u = (W @ r_shifted.ravel() + q_shifted).reshape(-1, 3)
-        scale = max(np.linalg.norm(q), np.linalg.norm(r_shifted), np.linalg.norm(u))
-        assert np.linalg.norm(natural_residual_numpy(r_shifted, u, p["mu"])) <= 1e-12 * scale
-        tangential = np.linalg.norm(r_shifted[:, 1:], axis=1)
-        assert np.all(tangential <= p["mu"] * r_shifted[:, 0] * (1 + 1e-12) + 1e-300)
-        assert np.allclose(v.ravel(), v_free.ravel() + inv_mass @ H @ p["r"].ravel())
+        assert_dense_solution(p, v, v_free, dense, 1e-12)
         for k in (0, 2, 5):
             assert np.abs(v[k]).max() <= 1e-10 * gh, (k, v[k])
         assert np.all(p["r"][cube_of == 3] == 0.0) and np.all(v[3] == v_free[3])
@@ -957,21 +963,9 @@ def test_hyperstatic_islands_of_every_scale_meet_a_tight_tolerance(seed):
     share of |q| alone, seed 0 with random w took 100,000 sweeps on an island whose impulses
     dominate (1,496 with the scale, to 1e-6)."""
     problem, v_free = hyperstatic_islands(seed)
-    H, inv_mass, W = dense_delassus(problem, v_free.shape[0])
-    q = H.T @ v_free.ravel()
-    shift = np.zeros(q.size)
-    shift[0::3] = problem["cohesion"]
     p, v, sweeps, error, stats = solve_copy(problem, v_free, 1e-10, 100000, True)
     assert error <= 1e-10 and sweeps <= 200, (sweeps, error)
-    r_shifted = p["r"].copy()
-    r_shifted[:, 0] += p["cohesion"]
-    u = (W @ r_shifted.ravel() + q - W @ shift).reshape(-1, 3)
-    scale = max(np.linalg.norm(q), np.linalg.norm(r_shifted), np.linalg.norm(u))
-    assert np.linalg.norm(natural_residual_numpy(r_shifted, u, p["mu"])) <= 1e-10 * scale
-    tangential = np.linalg.norm(r_shifted[:, 1:], axis=1)
-    rounding = 1e-15 * (p["cohesion"] + np.abs(r_shifted).max(axis=1))
-    assert np.all(tangential <= p["mu"] * r_shifted[:, 0] * (1 + 1e-12) + rounding)
-    assert np.allclose(v.ravel(), v_free.ravel() + inv_mass @ H @ p["r"].ravel())
+    assert_dense_solution(p, v, v_free, dense_shifted(problem, v_free), 1e-10)
 
 
 def test_anderson_cycle_ends_in_plain_sweeps():
@@ -981,18 +975,9 @@ def test_anderson_cycle_ends_in_plain_sweeps():
     error at a check now ends (ANDERSON_CYCLE): the plain sweeps that follow meet 1e-10,
     checked independently, as plain sweeps from the start do (635 sweeps)."""
     problem, v_free = hyperstatic_islands(1)
-    H, inv_mass, W = dense_delassus(problem, v_free.shape[0])
-    q = H.T @ v_free.ravel()
-    shift = np.zeros(q.size)
-    shift[0::3] = problem["cohesion"]
     p, v, sweeps, error, stats = solve_copy(problem, v_free, 1e-10, 20000, False)
     assert error <= 1e-10 and sweeps < 20000, (sweeps, error)
-    r_shifted = p["r"].copy()
-    r_shifted[:, 0] += p["cohesion"]
-    u = (W @ r_shifted.ravel() + q - W @ shift).reshape(-1, 3)
-    scale = max(np.linalg.norm(q), np.linalg.norm(r_shifted), np.linalg.norm(u))
-    assert np.linalg.norm(natural_residual_numpy(r_shifted, u, p["mu"])) <= 1e-10 * scale
-    assert np.allclose(v.ravel(), v_free.ravel() + inv_mass @ H @ p["r"].ravel())
+    assert_dense_solution(p, v, v_free, dense_shifted(problem, v_free), 1e-10)
 
 
 def test_pivoted_elimination_solves_regular_and_consistent_singular_systems():
