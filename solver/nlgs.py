@@ -828,11 +828,15 @@ ANDERSON_REGULARISATION = 1e-12
 # v is recomputed from r (v_free + M^-1 H r) after this many Anderson moves of v, and before a
 # converged check is believed: the moves' rounding (~1e-13 of |v| each) never accumulates
 ANDERSON_RESYNC = 32
-# Anderson's safeguard restarts on a growing |f|; a cycle keeps |f|. A natural-map check that
-# finds the error of one of the two checks before it, within this fraction, ends the
-# acceleration for the rest of the solve: plain sweeps (40 random hyperstatic islands in one
-# global solve, test_anderson_cycle_ends_in_plain_sweeps: the error stayed at 8.2e-5 over
-# 100,000 sweeps, a cycle of period 2, where plain sweeps reach 1e-14 in 635)
+# Anderson's safeguard restarts on a growing |f|; a cycle keeps |f|, and iterates may wander
+# with |f| never growing twice in a row. A natural-map check that finds the error of one of the
+# two checks before it, within ANDERSON_CYCLE, or a best error not improved for
+# max(STALL_SWEEPS, half the sweeps), ends the acceleration for the rest of the solve: plain
+# sweeps. 40 random hyperstatic islands in one global solve
+# (test_anderson_cycle_or_stall_ends_in_plain_sweeps): a cycle of period 2 at 8.2e-5 over
+# 100,000 sweeps, now 635 sweeps to 3e-14; iterates wandering at 1.3-2.3e-4, now 19,633 sweeps
+# to 2e-17. The FCLIB global problems and the cube piles, to 1e-6 and 1e-8 with and without
+# drift extrapolation, keep every bit (their best error keeps improving).
 ANDERSON_CYCLE = 1e-10
 
 
@@ -1975,6 +1979,8 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
     jumps = 0
     last_error = np.inf
     error_before = np.inf
+    aa_best = np.inf
+    aa_best_sweep = 0
     last_check = 0
     # Anderson moves of v since it was last recomputed from r
     unsynced = 0
@@ -2018,10 +2024,14 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
                 error = _relative_error(sum_f, sum_q, sum_u, sum_rr)
             if error <= tol:
                 break
-            if acceleration == ACCELERATION_ANDERSON and \
-                    min(abs(error - last_error), abs(error - error_before)) <= \
-                    ANDERSON_CYCLE * error:
-                # the sweeps and Anderson's steps closed a cycle: plain sweeps from here
+            if error < aa_best:
+                aa_best = error
+                aa_best_sweep = sweeps
+            if acceleration == ACCELERATION_ANDERSON and (
+                    min(abs(error - last_error), abs(error - error_before)) <=
+                    ANDERSON_CYCLE * error or
+                    sweeps - aa_best_sweep > max(STALL_SWEEPS, sweeps // 2)):
+                # the sweeps and Anderson's steps closed a cycle, or stall: plain sweeps
                 acceleration = 0
                 if unsynced:
                     _resync(point, rows, bodies, v_work, v_start, ia, ib, none, r_work)

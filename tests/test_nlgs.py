@@ -968,15 +968,19 @@ def test_hyperstatic_islands_of_every_scale_meet_a_tight_tolerance(seed):
     assert_dense_solution(p, v, v_free, dense_shifted(problem, v_free), 1e-10)
 
 
-def test_anderson_cycle_ends_in_plain_sweeps():
-    """One global Anderson solve of the islands of ``hyperstatic_islands(1)``: its sweeps and
-    Anderson steps fall into a cycle of period 2 (the error 8.2e-5 at every check for 100,000
-    sweeps when found, Anderson's safeguard watching a growing |f| only), which the repeated
-    error at a check now ends (ANDERSON_CYCLE): the plain sweeps that follow meet 1e-10,
-    checked independently, as plain sweeps from the start do (635 sweeps)."""
-    problem, v_free = hyperstatic_islands(1)
-    p, v, sweeps, error, stats = solve_copy(problem, v_free, 1e-10, 20000, False)
-    assert error <= 1e-10 and sweeps < 20000, (sweeps, error)
+@pytest.mark.parametrize("seed", [1, 4])
+def test_anderson_cycle_or_stall_ends_in_plain_sweeps(seed):
+    """One global Anderson solve of the islands of ``hyperstatic_islands(seed)``, which
+    Anderson's safeguard (a growing |f|) never stopped when found: on seed 1 its sweeps and
+    steps fall into a cycle of period 2 (the error 8.2e-5 at every check for 100,000 sweeps),
+    ended by the repeated error at a check (ANDERSON_CYCLE); on seed 4 the iterates wander
+    between 1.3e-4 and 2.3e-4 without repeating, ended when the best error has not improved
+    for max(STALL_SWEEPS, half the sweeps). The plain sweeps that follow meet 1e-10, checked
+    independently (635 and 19,633 sweeps when written; plain sweeps from the start: 635 and
+    1,992)."""
+    problem, v_free = hyperstatic_islands(seed)
+    p, v, sweeps, error, stats = solve_copy(problem, v_free, 1e-10, 40000, False)
+    assert error <= 1e-10 and sweeps < 40000, (sweeps, error)
     assert_dense_solution(p, v, v_free, dense_shifted(problem, v_free), 1e-10)
 
 
