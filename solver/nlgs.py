@@ -1265,17 +1265,16 @@ NEWTON_PIVOT = 1e-10
 
 @jit(inline="always")
 def _island_body_count(ia, ib, none, lo, hi):
-    """The number of bodies the rows lo:hi touch."""
+    """The number of bodies the rows lo:hi touch (each counted at its first row)."""
     count = 0
     for c in range(lo, hi):
         for side in range(2):
             body = ia[c] if side == 0 else ib[c]
-            if body < 0 or body == none:
+            if body < 0 or body == none or (side == 1 and body == ia[c]):
                 continue
             seen = False
-            for e in range(lo, c + 1):
-                if (e < c and (ia[e] == body or ib[e] == body)) or (e == c and side == 1 and
-                                                                   ia[c] == body):
+            for e in range(lo, c):
+                if ia[e] == body or ib[e] == body:
                     seen = True
                     break
             if not seen:

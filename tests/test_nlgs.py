@@ -10,7 +10,7 @@ from solver.jit import compiled_entry
 from solver.local import project_cone, solve_local_coulomb, symmetric_inverse
 from solver.nlgs import (CHECK_GATE, DRIFT_OVERSHOOT, DRIFT_STRIDE, PREDICT_UNTIL, _check_due,
                          _check_interval, _cone_exit, _cone_projection_jacobian,
-                         _contact_islands, _drift_step, _generic_rows, _point_rows,
+                         _contact_islands, _island_body_count, _drift_step, _generic_rows, _point_rows,
                          _solve_pivoted,
                          _predicted_interval, _rigid_bodies,
                          natural_map_error, solve_nlgs, solve_nlgs_assembled)
@@ -982,6 +982,21 @@ def test_anderson_cycle_or_stall_ends_in_plain_sweeps(seed):
     p, v, sweeps, error, stats = solve_copy(problem, v_free, 1e-10, 40000, False)
     assert error <= 1e-10 and sweeps < 40000, (sweeps, error)
     assert_dense_solution(p, v, v_free, dense_shifted(problem, v_free), 1e-10)
+
+
+def test_island_body_count_is_the_number_of_distinct_bodies_of_the_rows():
+    """``_island_body_count`` against numpy's unique on random row ranges, "no body" being -1
+    (generic rows) or ``none`` (point rows)."""
+    rng = np.random.default_rng(6)
+    for none in (-1, 7):
+        for _ in range(50):
+            ia = rng.integers(-1, 8, size=12)
+            ib = rng.integers(0, 8, size=12)
+            ia[ia == -1] = none
+            lo, hi = sorted(rng.integers(0, 13, size=2))
+            bodies = np.concatenate([ia[lo:hi], ib[lo:hi]])
+            expected = np.unique(bodies[(bodies >= 0) & (bodies != none)]).size
+            assert _island_body_count(ia, ib, none, lo, hi) == expected
 
 
 def test_pivoted_elimination_solves_regular_and_consistent_singular_systems():
