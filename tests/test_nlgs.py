@@ -10,9 +10,8 @@ from solver.jit import compiled_entry
 from solver.local import project_cone, solve_local_coulomb, symmetric_inverse
 from solver.nlgs import (CHECK_GATE, DRIFT_OVERSHOOT, DRIFT_STRIDE, PREDICT_UNTIL, _check_due,
                          _check_interval, _cone_exit, _cone_projection_jacobian,
-                         _contact_islands, _island_body_count, _drift_step, _generic_rows, _point_rows,
-                         _solve_pivoted,
-                         _predicted_interval, _rigid_bodies,
+                         _contact_islands, _drift_step, _generic_rows, _island_body_count,
+                         _point_rows, _predicted_interval, _rigid_bodies, _solve_pivoted,
                          natural_map_error, solve_nlgs, solve_nlgs_assembled)
 
 GRAVITY = 9.81
