@@ -41,7 +41,8 @@ from solver.broadphase import VerletList
 from solver.jit import jit
 from solver.memory import keep_freed_memory
 from solver.model import DOF_BLOCKED, DOF_DYNAMIC, DOF_IMPOSED
-from solver.nlgs import NEWTON_STALL_MAX, natural_map_error, solve_nlgs
+from solver.nlgs import NEWTON_STALL_MAX, natural_map_error, slab_partition, solve_nlgs
+from solver.nlgs.parallel import SINGLE_GROUP_CONTACTS
 from solver.nlgs.options import ACCELERATION_ANDERSON as ANDERSON
 from solver.nlgs.options import ACCELERATIONS, NORM_KINDS, ORDERINGS, solve_options
 from solver.nlgs.options import NORM_NATURAL as NATURAL
@@ -71,6 +72,10 @@ NEWTON_MASS_RATIO = 100.0
 # Below this many candidate pairs the narrow phase runs serially: a parallel region costs a
 # thread wake-up per step, which small scenes (and loaded machines) do not repay.
 PARALLEL_PAIRS = 512
+# From this many contact points on, the NLGS sweeps slabs of the sample in parallel
+# (solver.nlgs.parallel; docs/nlgs.md, Parallel sweeps): 2 x threads slabs or a multiple, each
+# at least two grain reaches wide. Below it a problem is swept whole by one thread.
+PARALLEL_CONTACTS = 4096
 
 
 @jit
@@ -461,6 +466,52 @@ class Engine:
         self.prev_point = np.zeros((0, 3))
         self.prev_r = np.zeros((0, 3))
         self.prev_keys = None
+        self.partition_position = None
+        self.serial_contacts = 0
+        self._plan_slabs(numba.get_num_threads())
+
+    def _plan_slabs(self, threads):
+        """The slabs of the parallel sweep (``solver.nlgs.parallel.slab_partition``): along x
+        (or y when only y is periodic, or the longer side), 2 x ``threads`` of them or the largest
+        multiple of that keeping each at least two reaches of the widest grain wide; bodies
+        wider than half a slab (a rigid first body) are swept after the slabs, by one thread.
+        ``self.slabs`` = 0: no partition (one thread, or the sample too narrow)."""
+        m = self.model
+        self.planned_threads = threads
+        self.slab_axis = 0 if m.periodic_x or not (m.periodic_y or m.ly > m.lx) else 1
+        self.slab_periodic = bool(m.periodic_x if self.slab_axis == 0 else m.periodic_y)
+        length = float(m.lx if self.slab_axis == 0 else m.ly)
+        grains = self.moving & (self.body_reach < 0.125 * length)
+        reach = float(self.body_reach[grains].max()) if grains.any() else length
+        fit = int(length // (2.0 * reach)) if reach > 0 else 0
+        self.slabs = 2 * threads * max(1, fit // (2 * threads)) if threads > 1 and fit >= 2 else 0
+        width = length / self.slabs if self.slabs else length
+        self.slab_serial = self.moving & (self.body_reach > 0.5 * width)
+
+    def partition(self, n, position):
+        """The partition keys (n,) of this step's contacts over the slabs, or None. On one
+        thread a problem of SINGLE_GROUP_CONTACTS or more is one task (the serial sweep's
+        iterates, compiled as a parallel region: ``solver.nlgs.parallel``)."""
+        threads = numba.get_num_threads()
+        if threads != self.planned_threads:
+            self._plan_slabs(threads)
+        if n < SINGLE_GROUP_CONTACTS:
+            return None
+        if threads == 1:
+            return np.zeros(n, dtype=np.int64)
+        if not self.slabs or n < PARALLEL_CONTACTS:
+            return None
+        m, axis = self.model, self.slab_axis
+        if self.slab_periodic:
+            x0, length = 0.0, float(m.lx if axis == 0 else m.ly)
+        else:
+            x = position[self.moving, axis]
+            x0, length = float(x.min()), float(np.ptp(x)) * (1.0 + 1e-9) + 1e-30
+        keys = np.empty(n, dtype=np.int64)
+        self.serial_contacts = slab_partition(self.solver_a[:n], self.solver_b[:n], position, axis,
+                                              x0, length, self.slab_periodic, self.slabs,
+                                              self.slab_serial, keys)
+        return keys
 
     def _allocate_pair_results(self, n_pair):
         self.pair_count = np.zeros(n_pair, dtype=np.int64)
@@ -607,13 +658,16 @@ class Engine:
             # floor within the tolerance, past the narrow phase's seam filter, and meet the
             # periodic seam's ghost contacts (docs/stability.md, periodic_crossing)
             norm_kind = NATURAL
-        sweeps, error = self._sweeps(problem, v_free, law, self.max_sweeps, norm_kind, seed)
+        partition = (self.partition(n, self.partition_position)
+                     if self.partition_position is not None else None)
+        sweeps, error = self._sweeps(problem, v_free, law, self.max_sweeps, norm_kind, seed,
+                                     partition=partition)
         if self.natural_check and n and sweeps < self.max_sweeps and norm_kind != NATURAL:
             error = natural_map_error(*problem, v_free, *law, self.inv_mass)
             if error > self.tolerance:
                 v_free[:] = v_start             # the kernel adds the warm start (r) itself
                 more, error = self._sweeps(problem, v_free, law, self.max_sweeps - sweeps, NATURAL,
-                                           seed, max(self.acceleration, 1))
+                                           seed, max(self.acceleration, 1), partition)
                 sweeps += more
         return sweeps, error
 
@@ -623,14 +677,15 @@ class Engine:
         mass = self.model.body_mass[bodies[bodies >= 0]]
         return float(mass.max() / mass.min()) if len(mass) and mass.min() > 0 else 1.0
 
-    def _sweeps(self, problem, v, law, max_sweeps, norm_kind, seed, acceleration=-1):
+    def _sweeps(self, problem, v, law, max_sweeps, norm_kind, seed, acceleration=-1,
+                partition=None):
         w, mu, cohesion, r = law
         options = solve_options(norm_kind=norm_kind, relaxation=self.relaxation,
                                 ordering=self.ordering, check_every=self.check_every, seed=seed,
                                 acceleration=self.acceleration if acceleration < 0
                                 else acceleration, extrapolate=self.extrapolate)
         return solve_nlgs(*problem, self.inv_mass, v, w, mu, cohesion, r, self.tolerance,
-                          max_sweeps, options)
+                          max_sweeps, options, None, partition)
 
     def step(self, state):
         """Advance ``state`` by one step h in place; returns a :class:`StepInfo`."""
@@ -647,6 +702,7 @@ class Engine:
         t2 = clock()
         if self.cohesion_force > 0.0:
             info.bonded = int(np.count_nonzero(self.cohesion[:self.n_contact]))
+        self.partition_position = state.position
         info.sweeps, info.error = self.solve(v, state.step)
         t3 = clock()
         n = self.n_contact

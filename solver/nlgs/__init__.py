@@ -101,6 +101,7 @@ from solver.nlgs.newton import (NEWTON_ARMIJO, NEWTON_HALVINGS, NEWTON_ITERATION
 from solver.nlgs.islands import (ISLAND_CHECK_EVERY, ISLAND_LARGEST, ISLAND_NEWTON_MAX,
                                  _contact_islands, _island_body_count)
 from solver.nlgs.matrix_free import solve_nlgs
+from solver.nlgs.parallel import SERIAL_PHASE, TASK_STRIDE, check_partition, slab_partition
 from solver.nlgs.assembled import (RECOVERY_GAIN, RECOVERY_SPAN, RECOVERY_SWEEPS, RESET_RATIO,
                                    assembled_contact_residuals, assembled_natural_map_error,
                                    solve_nlgs_assembled)

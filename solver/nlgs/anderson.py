@@ -128,19 +128,37 @@ def _anderson_step(r, r_start, cohesion_of, mu_of, history, prev, gram, state, q
     previous call. Returns the number of contacts listed in ``moved`` when r was moved, else
     -1."""
     m = gram.shape[0]
-    n_c = r.shape[0]
     count, j, seen = _ring_position(state, m)
-    # ring positions of the stored columns, newest (j) first
+    cols = _ring_columns(j, count, m)
+    dots = np.zeros(count)
+    b = np.zeros(count)
+    nf2 = _anderson_gather(r, r_start, history, prev, quiet, m, j, cols, count, 0, r.shape[0],
+                           dots, b)
+    gamma = _anderson_fit(state, gram, cols, count, j, seen, nf2, dots, b, v, v_history, v_prev)
+    if gamma.shape[0] == 0:
+        return -1
+    return _anderson_move(r, history, m, cols, gamma, count, quiet, cohesion_of, mu_of, move,
+                          moved, 0, r.shape[0], 0)
+
+
+@jit(inline="always")
+def _ring_columns(j, count, m):
+    """Ring positions of the stored columns, newest (j) first."""
     cols = np.empty(count, dtype=np.int64)
     for i in range(count):
         cols[i] = (j - i) % m
-    # one pass: |f|^2, the quiet counts, the new column, f and g kept for the next call, the
-    # new column's products with the stored ones and the right-hand side dF^T f (wasted, and
-    # the new column overwritten by the next call, when this call turns out to be a restart)
+    return cols
+
+
+@jit(inline="always")
+def _anderson_gather(r, r_start, history, prev, quiet, m, j, cols, count, lo, hi, dots, b):
+    """``_anderson_step``'s pass over the contacts lo:hi: the quiet counts, the new column, f
+    and g kept for the next call, and, added into dots and b (count,), the new column's products
+    with the stored ones and the right-hand side dF^T f (wasted, and the new column
+    overwritten by the next call, when this call turns out to be a restart). Returns their
+    |f|^2."""
     nf2 = 0.0
-    dots = np.zeros(count)
-    b = np.zeros(count)
-    for c in range(n_c):
+    for c in range(lo, hi):
         if r[c, 0] == 0.0 and r[c, 1] == 0.0 and r[c, 2] == 0.0 and r_start[c, 0] == 0.0 and \
                 r_start[c, 1] == 0.0 and r_start[c, 2] == 0.0:
             if quiet[c] <= m:
@@ -185,14 +203,23 @@ def _anderson_step(r, r_start, cohesion_of, mu_of, history, prev, gram, state, q
             h2 = history[c, col, 2]
             dots[i] += df0 * h0 + df1 * h1 + df2 * h2
             b[i] += h0 * f0 + h1 * f1 + h2 * f2
+    return nf2
+
+
+@jit(inline="always")
+def _anderson_fit(state, gram, cols, count, j, seen, nf2, dots, b, v, v_history, v_prev):
+    """``_anderson_step``'s middle: the restart test, the velocity and Gram columns, gamma, and
+    v moved to the velocities of g - dG gamma. Returns gamma (count,), or an empty array when r
+    is to be left alone (a restart, the first call, nothing to fit)."""
     restart = seen and nf2 > state[2]
     state[2] = nf2
     state[3] = 1.0
     n_rows = v.shape[0]
+    none = np.zeros(0)
     if restart or not seen:
         state[0] = 0
         v_prev[:, :] = v
-        return -1
+        return none
     for row in range(n_rows):
         for k in range(6):
             v_history[j, row, k] = v[row, k] - v_prev[row, k]
@@ -201,24 +228,33 @@ def _anderson_step(r, r_start, cohesion_of, mu_of, history, prev, gram, state, q
         gram[j, cols[i]] = dots[i]
         gram[cols[i], j] = dots[i]
     state[0] = count
-    state[1] = (j + 1) % m
+    state[1] = (j + 1) % gram.shape[0]
     if nf2 == 0.0:
-        return -1
+        return none
     gamma = np.empty(count)
     solved = _anderson_coefficients(gram, cols, count, b, np.zeros((count, count)), gamma)
     if solved < 0:
-        return -1
+        return none
     if solved == 0:
         state[0] = 0
-        return -1
+        return none
     for i in range(count):
         col = cols[i]
         gi = gamma[i]
         for row in range(n_rows):
             for k in range(6):
                 v[row, k] -= gi * v_history[col, row, k]
+    return gamma
+
+
+@jit(inline="always")
+def _anderson_move(r, history, m, cols, gamma, count, quiet, cohesion_of, mu_of, move, moved,
+                   lo, hi, offset):
+    """``_anderson_step``'s last pass, over the contacts lo:hi: r <- P_K(g - dG gamma); the
+    contacts the projection moves are listed in moved[offset:] (their move in ``move``).
+    Returns how many."""
     n_moved = 0
-    for c in range(n_c):
+    for c in range(lo, hi):
         if quiet[c] > m:
             continue
         x0, x1, x2 = _extrapolated(r, history, c, m, cols, gamma, count)
@@ -234,7 +270,7 @@ def _anderson_step(r, r_start, cohesion_of, mu_of, history, prev, gram, state, q
         move[c, 0] = p0 - x0
         move[c, 1] = p1 - x1
         move[c, 2] = p2 - x2
-        moved[n_moved] = c
+        moved[offset + n_moved] = c
         n_moved += 1
         r[c, 0] = p0
         r[c, 1] = p1

@@ -24,11 +24,21 @@ from solver.nlgs.schedule import (STALL_SWEEPS, _adapt_relaxation, _change_stop,
 from solver.nlgs.newton import (NEWTON_STALL_ITERATIONS, NEWTON_STALL_MAX, NEWTON_STALL_SWEEPS,
                                 _stall_newton)
 from solver.nlgs.islands import ISLAND_LARGEST, _contact_islands, _island_order, _solve_islands
+from solver.nlgs.parallel import (_anderson_step_grouped,
+                                  _grouped_natural_map_sums, _sweep_phases, group_bounds)
+
+
+@jit(inline="always")
+def _sums(partitioned, group_start, scratch, point, rows, v, ia, ib, r):
+    """The natural-map sums (``_rows_natural_map_sums``): by groups in parallel on a partition."""
+    if partitioned:
+        return _grouped_natural_map_sums(group_start, point, rows, v, ia, ib, r, scratch)
+    return _rows_natural_map_sums(point, rows, v, ia, ib, r)
 
 
 @jit
 def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max_sweeps, options,
-               stats=None):
+               stats=None, partition=None):
     """Matrix-free NLGS through body velocities (see the module docstring).
 
     body_a, body_b : (n_c,) int64, body index or -1 (no body).
@@ -65,6 +75,11 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
     not apply there).
     stats : None, or (>= 2,) int64 receiving [local solves done, natural-map evaluations] and,
     if it has a third entry, the drift jumps made.
+    partition : None, or (n_c,) int64 keys ``phase * TASK_STRIDE + task``
+    (``solver.nlgs.parallel``): the sweep runs the phases in order and the tasks of a phase in
+    parallel, each forward over its contacts (in the permutation's order); the contacts of two
+    tasks of one phase must share no body (``check_partition``). Orderings 1-3 and islands do
+    not apply then.
     Returns (sweeps done, final error in the chosen norm); on islands the sweeps are the most
     any island took.
     """
@@ -83,9 +98,17 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
         permutation = np.random.permutation(n_c)
     else:
         permutation = np.arange(n_c)
+    group_start = np.zeros(0, dtype=np.int64)
+    phase_start = np.zeros(0, dtype=np.int64)
+    if partition is not None:
+        keys = partition[permutation]
+        by_key = np.argsort(keys, kind="mergesort")
+        permutation = permutation[by_key]
+        group_start, phase_start = group_bounds(keys[by_key])
+    partitioned = group_start.shape[0] > 0
     island_start = np.zeros(0, dtype=np.int64)
-    if islands and norm_kind == NORM_NATURAL and acceleration == ACCELERATION_ANDERSON and \
-            n_c > 1:
+    if islands and not partitioned and norm_kind == NORM_NATURAL and \
+            acceleration == ACCELERATION_ANDERSON and n_c > 1:
         label, n_islands = _contact_islands(slot_a, slot_b, n_b)
         if n_islands > 1:
             grouped, start = _island_order(permutation, label, n_islands)
@@ -141,6 +164,12 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
     order = np.arange(n_c)
     idle = np.zeros(n_c, dtype=np.int64)
     acc = np.zeros(MAXM_WIDTH)
+    n_groups = max(group_start.shape[0] - 1, 0)
+    group_acc = np.zeros((n_groups, MAXM_WIDTH))
+    group_sums = np.zeros((n_groups, 3))
+    check_sums = np.zeros((n_groups, 3))
+    aa_scratch = np.zeros((n_groups, 2 * ANDERSON_MEMORY + 1))
+    aa_counts = np.zeros(n_groups, dtype=np.int64)
     error = np.inf
     sweeps = 0
     updates = 0
@@ -189,14 +218,21 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
         error = _relative_error(sum_f, sum_q, sum_u, sum_rr)
         max_sweeps = 0      # the islands are solved: the global loop below is skipped
     while sweeps < max_sweeps:
-        _next_order(order, sweeps, ordering)
+        if not partitioned:
+            _next_order(order, sweeps, ordering)
         if acceleration == ACCELERATION_NNCG or (acceleration == ACCELERATION_ANDERSON and
                                                  sweeps % ANDERSON_STRIDE == 0):
             r_start[:] = r_work
         acc[:] = 0.0
-        sum_dr, sum_r, done = _sweep(order, point, rows, bodies, v_work, ia, ib, none, r_work,
-                                     relaxation, idle, sweeps, skip_open,
-                                     norm_kind == NORM_MAXM, acc)
+        if partitioned:
+            sum_dr, sum_r, done = _sweep_phases(phase_start, group_start, order, point, rows,
+                                                bodies, v_work, ia, ib, none, r_work, relaxation,
+                                                idle, sweeps, skip_open, norm_kind == NORM_MAXM,
+                                                acc, group_acc, group_sums)
+        else:
+            sum_dr, sum_r, done = _sweep(order, point, rows, bodies, v_work, ia, ib, none,
+                                         r_work, relaxation, idle, sweeps, skip_open,
+                                         norm_kind == NORM_MAXM, acc)
         updates += done
         sweeps += 1
         if norm_kind != NORM_NATURAL:
@@ -206,14 +242,15 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
             if stop:
                 break
         elif _check_due(gated, sweeps, next_check, sum_dr, sum_r, tol) or sweeps == max_sweeps:
-            sum_f, sum_u, sum_rr = _rows_natural_map_sums(point, rows, v_work, ia, ib, r_work)
+            sum_f, sum_u, sum_rr = _sums(partitioned, group_start, check_sums, point, rows, v_work,
+                                         ia, ib, r_work)
             checks += 1
             error = _relative_error(sum_f, sum_q, sum_u, sum_rr)
             if error <= tol and unsynced:
                 _resync(point, rows, bodies, v_work, v_start, ia, ib, none, r_work)
                 unsynced = 0
-                sum_f, sum_u, sum_rr = _rows_natural_map_sums(point, rows, v_work, ia, ib,
-                                                              r_work)
+                sum_f, sum_u, sum_rr = _sums(partitioned, group_start, check_sums, point, rows,
+                                             v_work, ia, ib, r_work)
                 error = _relative_error(sum_f, sum_q, sum_u, sum_rr)
             if error <= tol:
                 break
@@ -232,8 +269,8 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
                 if kept:
                     # (else r and v are as the sweeps left them: the solve goes on unchanged)
                     sweeps += iterations
-                    sum_f, sum_u, sum_rr = _rows_natural_map_sums(point, rows, v_work, ia, ib,
-                                                                  r_work)
+                    sum_f, sum_u, sum_rr = _sums(partitioned, group_start, check_sums, point,
+                                                 rows, v_work, ia, ib, r_work)
                     error = _relative_error(sum_f, sum_q, sum_u, sum_rr)
                     if error <= tol or sweeps >= max_sweeps:
                         break
@@ -270,9 +307,15 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
             _scatter_all(point, rows, bodies, v_work, ia, ib, none, move)
         elif acceleration == ACCELERATION_ANDERSON and sweeps < max_sweeps and \
                 sweeps % ANDERSON_STRIDE == 0:
-            n_moved = _anderson_step(r_work, r_start, cohesion_work, mu_work, history, prev,
-                                     gram, aa_state, quiet, move, moved, v_work, v_history,
-                                     v_prev)
+            if partitioned:
+                n_moved = _anderson_step_grouped(group_start, r_work, r_start, cohesion_work,
+                                                 mu_work, history, prev, gram, aa_state, quiet,
+                                                 move, moved, v_work, v_history, v_prev,
+                                                 aa_scratch, aa_counts)
+            else:
+                n_moved = _anderson_step(r_work, r_start, cohesion_work, mu_work, history, prev,
+                                         gram, aa_state, quiet, move, moved, v_work, v_history,
+                                         v_prev)
             if n_moved >= 0:
                 _scatter_listed(point, rows, bodies, v_work, ia, ib, none, move, moved, n_moved)
                 unsynced += 1
@@ -293,7 +336,8 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
     if unsynced:
         _resync(point, rows, bodies, v_work, v_start, ia, ib, none, r_work)
         if norm_kind == NORM_NATURAL:
-            sum_f, sum_u, sum_rr = _rows_natural_map_sums(point, rows, v_work, ia, ib, r_work)
+            sum_f, sum_u, sum_rr = _sums(partitioned, group_start, check_sums, point, rows, v_work,
+                                         ia, ib, r_work)
             error = _relative_error(sum_f, sum_q, sum_u, sum_rr)
     for s in range(n_b):
         v[touched[s]] = v_work[s]

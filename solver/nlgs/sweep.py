@@ -5,7 +5,10 @@ velocities, the 3x3 problem u = W_cc r' + q' is solved exactly
 (``solver.local.solve_local_coulomb``), r' = r + cohesion e_N is relaxed and stored, and the
 change is scattered back into v.
 """
+import warnings
+
 import numpy as np
+from numba.core.errors import NumbaPerformanceWarning
 
 from solver.jit import jit
 from solver.local import Block, project_cone, solve_local_coulomb
@@ -64,14 +67,22 @@ def _update_contact(table, base, singular_c, c, q0, q1, q2, mu_c, coh, r, relaxa
     return n0 - o0, n1 - o1, n2 - o2
 
 
+# ``_sweep`` is compiled with parallel=True for the code it gives, with no parallel loop
+warnings.filterwarnings("ignore", message=r"\s*The keyword argument 'parallel=True' was specified",
+                        category=NumbaPerformanceWarning)
+
 IDLE_SWEEPS = 2
 IDLE_VISIT = 4
 
 
-@jit
+@jit(parallel=True)
 def _sweep(order, point, rows, bodies, v, ia, ib, none, r, relaxation, idle, sweep, skip_open,
            maxm, acc):
-    """``_sweep_body``, compiled once as a function of its own (the global loop's sweep)."""
+    """``_sweep_body``, compiled once as a function of its own (the global loop's sweep).
+
+    ``parallel=True`` without a parallel loop (no thread is used): numba's parallel pipeline
+    compiles this loop 1.5 times faster (2.5 against 3.8 ms a sweep of the paper's loaded
+    column on a loaded machine, the same iterates; docs/nlgs.md, Parallel sweeps)."""
     return _sweep_body(order, point, rows, bodies, v, ia, ib, none, r, relaxation, idle, sweep,
                        skip_open, maxm, acc)
 

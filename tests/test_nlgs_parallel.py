@@ -1,0 +1,147 @@
+"""The parallel sweep (solver.nlgs.parallel): slab partitions, their validity, and partitioned
+solves against the dense reference, the serial sweep and themselves on one and two threads."""
+import numba
+import numpy as np
+import pytest
+
+from solver.nlgs import SERIAL_PHASE, TASK_STRIDE, check_partition, slab_partition, solve_nlgs
+from solver.nlgs.options import solve_options
+from solver.nlgs.rows import _touched_bodies
+from tests.nlgs_cases import assert_dense_solution, dense_shifted, point_jacobian
+
+
+def periodic_bodies(seed, n_body=120, length=1.0, reach=0.06):
+    """Bodies at random in [0, length)^2 x [0, 0.2] (x periodic) and a point contact between
+    every pair closer than 2 reach in x and y (x across the seam too), some against the fixed
+    floor: (position, solver_a, solver_b)."""
+    rng = np.random.default_rng(seed)
+    position = rng.uniform([0.0, 0.0, 0.0], [length, 0.3, 0.2], size=(n_body, 3))
+    a_list, b_list = [], []
+    for i in range(n_body):
+        for j in range(i + 1, n_body):
+            dx = position[j, 0] - position[i, 0]
+            dx -= length * np.round(dx / length)
+            if abs(dx) < 2 * reach and abs(position[j, 1] - position[i, 1]) < 2 * reach:
+                a_list.append(i)
+                b_list.append(j)
+        if position[i, 2] < 0.05:
+            a_list.append(-1)
+            b_list.append(i)
+    return position, np.array(a_list, np.int64), np.array(b_list, np.int64)
+
+
+def slab_of(x, n_slab, length=1.0):
+    return np.minimum((np.mod(x, length) / length * n_slab).astype(int), n_slab - 1)
+
+
+@pytest.mark.parametrize("n_slab", [2, 4, 6, 8])
+def test_slab_partition_keeps_the_tasks_of_a_phase_apart(n_slab):
+    position, a, b = periodic_bodies(1)
+    serial = np.zeros(len(position), dtype=np.bool_)
+    serial[7] = True
+    keys = np.empty(len(a), dtype=np.int64)
+    n_serial = slab_partition(a, b, position, 0, 0.0, 1.0, True, n_slab, serial, keys)
+    touched, slot_a, slot_b = _touched_bodies(a, b, len(position))
+    assert check_partition(slot_a, slot_b, keys, len(touched))
+    # brute force: which contacts may not run in a slab task
+    s = slab_of(position[:, 0], n_slab)
+    expected = 0
+    for c in range(len(a)):
+        if (a[c] >= 0 and serial[a[c]]) or serial[b[c]]:
+            expected += 1
+            assert keys[c] == SERIAL_PHASE * TASK_STRIDE
+            continue
+        if a[c] < 0:
+            assert keys[c] % TASK_STRIDE == s[b[c]]
+            continue
+        gap = (s[b[c]] - s[a[c]]) % n_slab
+        if gap not in (0, 1, n_slab - 1):
+            expected += 1
+            assert keys[c] // TASK_STRIDE == SERIAL_PHASE
+        else:
+            task = keys[c] % TASK_STRIDE
+            assert keys[c] // TASK_STRIDE == task % 2
+            assert {s[a[c]], s[b[c]]} <= {task, (task + 1) % n_slab}
+    assert n_serial == expected
+    if n_slab >= 4:
+        assert n_serial < 0.1 * len(a)
+
+
+def test_check_partition_sees_two_tasks_of_a_phase_on_one_body():
+    slot_a = np.array([0, 1, 2], np.int64)
+    slot_b = np.array([1, 2, 3], np.int64)
+    apart = np.array([0, TASK_STRIDE + 1, 2], np.int64)      # phase 0: tasks 0, 2; phase 1: 1
+    assert check_partition(slot_a, slot_b, apart, 4)
+    shared = np.array([0, 2, 2], np.int64)                    # tasks 0 and 2 share body 1
+    assert not check_partition(slot_a, slot_b, shared, 4)
+
+
+def local_problem(seed, n_slab=4, n_body=60):
+    """A rigid point-contact problem on ``periodic_bodies`` (cohesion on a third of the
+    contacts), its free velocity and the slab partition of its bodies."""
+    rng = np.random.default_rng(50 + seed)
+    position, a, b = periodic_bodies(seed, n_body=n_body)
+    n_c, n_body = len(a), len(position)
+    frames = [np.linalg.qr(rng.normal(size=(3, 3)))[0] for _ in range(n_c)]
+    Ha = np.array([point_jacobian(-f, 0.05 * rng.normal(size=3)) if a[c] >= 0 else np.zeros((6, 3))
+                   for c, f in enumerate(frames)])
+    Hb = np.array([point_jacobian(f, 0.05 * rng.normal(size=3)) for f in frames])
+    inv_mass = np.zeros((n_body, 6, 6))
+    for k in range(n_body):
+        inv_mass[k, :3, :3] = np.eye(3) / rng.uniform(0.5, 2.0)
+        inv_mass[k, 3:, 3:] = np.eye(3) / rng.uniform(0.002, 0.01)
+    problem = dict(body_a=a, body_b=b, Ha=Ha, Hb=Hb, inv_mass=inv_mass,
+                   w=rng.normal(size=(n_c, 3)), mu=rng.uniform(0.1, 0.8, size=n_c),
+                   cohesion=np.where(rng.random(n_c) < 1 / 3, 0.05, 0.0), r=np.zeros((n_c, 3)))
+    keys = np.empty(n_c, dtype=np.int64)
+    slab_partition(a, b, position, 0, 0.0, 1.0, True, n_slab, np.zeros(n_body, np.bool_), keys)
+    return problem, rng.normal(size=(n_body, 6)), keys
+
+
+def partitioned_solve(problem, v_free, keys, tol, max_sweeps=20000, acceleration=2):
+    p = {k: x.copy() for k, x in problem.items()}
+    v = v_free.copy()
+    sweeps, error = solve_nlgs(p["body_a"], p["body_b"], p["Ha"], p["Hb"], p["inv_mass"], v,
+                               p["w"], p["mu"], p["cohesion"], p["r"], tol, max_sweeps,
+                               solve_options(norm_kind=1, acceleration=acceleration), None, keys)
+    return p, v, sweeps, error
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("acceleration", [0, 2])
+def test_partitioned_solve_meets_the_dense_reference(seed, acceleration):
+    problem, v_free, keys = local_problem(seed)
+    p, v, sweeps, error = partitioned_solve(problem, v_free, keys, 1e-10, acceleration=acceleration)
+    assert error <= 1e-10 and sweeps < 20000
+    assert_dense_solution(p, v, v_free, dense_shifted(problem, v_free), 1e-10)
+
+
+@pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="numba has one thread here")
+def test_partitioned_solve_is_the_same_on_one_and_two_threads():
+    problem, v_free, keys = local_problem(3, n_slab=8)
+    before = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        one = partitioned_solve(problem, v_free, keys, 1e-9)
+        numba.set_num_threads(2)
+        two = partitioned_solve(problem, v_free, keys, 1e-9)
+    finally:
+        numba.set_num_threads(before)
+    assert one[2] == two[2]
+    assert np.array_equal(one[0]["r"], two[0]["r"]) and np.array_equal(one[1], two[1])
+
+
+@pytest.mark.parametrize("acceleration", [0, 2])
+def test_a_partition_of_one_task_is_the_serial_forward_sweep(acceleration):
+    # the grouped kernels (sweep, natural-map sums, Anderson) against the serial ones
+    problem, v_free, keys = local_problem(4)
+    serial = {k: x.copy() for k, x in problem.items()}
+    v_serial = v_free.copy()
+    s = serial
+    sweeps, error = solve_nlgs(s["body_a"], s["body_b"], s["Ha"], s["Hb"], s["inv_mass"],
+                               v_serial, s["w"], s["mu"], s["cohesion"], s["r"], 1e-9, 20000,
+                               solve_options(norm_kind=1, acceleration=acceleration))
+    p, v, sweeps_one, error_one = partitioned_solve(problem, v_free, np.zeros_like(keys), 1e-9,
+                                                    acceleration=acceleration)
+    assert sweeps_one == sweeps and error_one == error
+    assert np.array_equal(p["r"], s["r"]) and np.array_equal(v, v_serial)
