@@ -145,3 +145,58 @@ def test_a_partition_of_one_task_is_the_serial_forward_sweep(acceleration):
                                                     acceleration=acceleration)
     assert sweeps_one == sweeps and error_one == error
     assert np.array_equal(p["r"], s["r"]) and np.array_equal(v, v_serial)
+
+
+def seen_threads(monkeypatch, threads):
+    """numba's thread count as solver.step sees it (the engine plans its slabs for it)."""
+    import solver.step as step
+    monkeypatch.setattr(step.numba, "get_num_threads", lambda: threads)
+
+
+def layer_engine(tmp_path, threads, monkeypatch):
+    """An engine on a periodic layer of 12 x 3 x 2 cubes on a floor, sliding in x (780 points),
+    planned for ``threads`` (numba's count as the engine sees it), partitioned from 100 points."""
+    import solver.step as step
+    from solver import synthetic
+    from solver.model import build_model
+    from solver.state import State
+    from tribogen import formats
+    monkeypatch.setattr(step, "PARALLEL_CONTACTS", 100)
+    seen_threads(monkeypatch, threads)
+    folder = tmp_path / f"t{threads}"
+    folder.mkdir()
+    # the three rows along x slide at different speeds, against each other and the floor
+    cubes = [(v, f"row{(k // 12) % 3}") for k, v in enumerate(synthetic.grid_of_boxes(12, 3, 2, 0.1))]
+    floor = (synthetic.box_vertices([0.6, 0.15, -0.05], [0.6, 0.15, 0.05]), "floor")
+    synthetic.write_bodies(folder / "s.h5", cubes + [floor],
+                           {"row0": 0, "row1": 1, "row2": 2, "floor": 3}, lx=1.2, ly=0.3,
+                           periodic=(True, False))
+    rows = {f"row{j}": {"motion": "free", "initial_velocity": [speed, 0.0, 0.0]}
+            for j, speed in enumerate((0.3, -0.2, 0.1))}
+    synthetic.write_scene(folder / "s.toml", folder / "s.h5",
+                          {**rows, "floor": {"motion": "fixed"}},
+                          physics={"friction": 0.4, "cohesion": 0.5}, run={"duration": 1.0},
+                          nscd={"time_step": 1e-3, "tolerance": 1e-8, "max_iterations": 20000})
+    scene, sample = formats.load_scene(folder / "s.toml")
+    model = build_model(scene, sample)
+    return step.Engine(model, scene), State.initial(model)
+
+
+def test_the_engine_sweeps_slabs_in_parallel_and_agrees_with_one_thread(tmp_path, monkeypatch):
+    engines = {t: layer_engine(tmp_path, t, monkeypatch) for t in (1, 2)}
+    partitioned, state_p = engines[2]
+    assert partitioned.slabs == 4 and partitioned.slab_axis == 0 and partitioned.slab_periodic
+    for _ in range(20):
+        for threads, (engine, state) in engines.items():
+            seen_threads(monkeypatch, threads)
+            info = engine.step(state)
+            assert info.sweeps < engine.max_sweeps and info.error <= engine.tolerance
+        keys = partitioned.partition(partitioned.n_contact, state_p.position)
+        touched, slot_a, slot_b = _touched_bodies(partitioned.solver_a[:len(keys)],
+                                                  partitioned.solver_b[:len(keys)],
+                                                  partitioned.model.n_body)
+        assert check_partition(slot_a, slot_b, keys, len(touched))
+        assert len(np.unique(keys)) == 4 and partitioned.serial_contacts == 0
+    (_, one), (_, two) = engines[1], engines[2]
+    assert np.allclose(one.velocity, two.velocity, rtol=0, atol=1e-6 * 0.3)
+    assert np.allclose(one.position, two.position, rtol=0, atol=1e-9)
