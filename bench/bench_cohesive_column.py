@@ -76,7 +76,7 @@ def run_steps(run_dir, variant, steps):
     engine = Engine(model, settings, monitor=np.zeros(model.n_body, dtype=np.bool_))
     threads = THREADS.get(variant, (1, 1))
     numba.set_num_threads(threads[0])
-    engine._plan_slabs(threads[1])
+    engine.plan_for_threads(threads[1])
     state = State(saved["position"].copy(), saved["quaternion"].copy(), saved["velocity"].copy(),
                   float(saved["time"]), int(saved["step"]))
     engine.restore({k[7:]: v for k, v in saved.items() if k.startswith("engine_")}, state)

@@ -62,7 +62,7 @@ COLUMNS = {
     "bench_stability": [("engine", "engine"), ("status", "status"), ("penetration_growth", "pen. growth / d"),
                         ("nlgs_iterations_mean", "sweeps/step"), ("unconverged_steps", "unconverged"),
                         ("wall_s", "wall s")],
-    "bench_cohesive_column": [("variant", "variant"), ("sweeps", "sweeps"), ("error", "error"),
+    "bench_cohesive_column": [("variant", "variant"), ("threads", "threads"), ("sweeps", "sweeps"), ("error", "error"),
                               ("capped", "at the cap"), ("seconds", "s"), ("baseline:sweeps", "default: sweeps"),
                               ("baseline:error", "default: error"), ("baseline:seconds", "default: s")],
     "bench_impacts": [("variant", "variant"), ("status", "status"),

@@ -468,6 +468,7 @@ class Engine:
         self.prev_keys = None
         self.partition_position = None
         self.serial_contacts = 0
+        self.pinned_threads = 0
         self._plan_slabs(numba.get_num_threads())
 
     def _plan_slabs(self, threads):
@@ -488,11 +489,17 @@ class Engine:
         width = length / self.slabs if self.slabs else length
         self.slab_serial = self.moving & (self.body_reach > 0.5 * width)
 
+    def plan_for_threads(self, threads):
+        """Partition every step for ``threads`` whatever numba's count (0: numba's count, the
+        default): e.g. a 2-thread partition swept by one thread."""
+        self.pinned_threads = int(threads)
+        self._plan_slabs(self.pinned_threads or numba.get_num_threads())
+
     def partition(self, n, position):
         """The partition keys (n,) of this step's contacts over the slabs, or None. On one
         thread a problem of SINGLE_GROUP_CONTACTS or more is one task (the serial sweep's
         iterates, compiled as a parallel region: ``solver.nlgs.parallel``)."""
-        threads = numba.get_num_threads()
+        threads = self.pinned_threads or numba.get_num_threads()
         if threads != self.planned_threads:
             self._plan_slabs(threads)
         if n < SINGLE_GROUP_CONTACTS:
