@@ -56,7 +56,7 @@ COLUMNS = {
     "bench_drift": [("path", "path"), ("tolerance", "tol"), ("median_sweeps", "median sweeps"),
                     ("median_seconds", "median s"), ("baseline:median_sweeps", "without: median sweeps"),
                     ("baseline:median_seconds", "without: median s")],
-    "bench_yade": [("bodies", "bodies"), ("steps_per_s", "steps/s"),
+    "bench_yade": [("bodies", "bodies"), ("threads", "-j"), ("steps_per_s", "steps/s"), ("wall_vs_j1", "steps/s vs -j1"),
                    ("cpu_us_per_pair_step", "CPU us/pair/step"), ("cpu_vs_yade", "CPU vs YADE's law"),
                    ("baseline:steps_per_s", "YADE's law steps/s")],
     "bench_stability": [("engine", "engine"), ("status", "status"), ("penetration_growth", "pen. growth / d"),

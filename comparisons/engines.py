@@ -15,6 +15,7 @@ import subprocess
 import sys
 import threading
 import time
+import tomllib
 from dataclasses import dataclass
 
 from comparisons.analysis import load_results
@@ -47,12 +48,26 @@ def clean_env():
     return env
 
 
+def yade_threads(scene):
+    """The scene's ``yade.threads`` (1 when absent or unreadable: the run itself reports a bad file)."""
+    try:
+        with open(scene, "rb") as fh:
+            value = tomllib.load(fh).get("yade", {}).get("threads", 1)
+    except (OSError, tomllib.TOMLDecodeError):
+        return 1
+    return value if isinstance(value, int) and not isinstance(value, bool) and value > 1 else 1
+
+
 def command(engine, scene, results):
-    """The CONTRACT command line and environment of ``engine`` for one scene."""
+    """The CONTRACT command line and environment of ``engine`` for one scene; YADE gets ``-jN``
+    when the scene asks for ``yade.threads = N`` (its OpenMP threads are fixed at start-up, and
+    ``run_scene.py`` refuses a scene whose count differs from YADE's)."""
     if engine == "nscd":
         return [venv_python(), "-m", "solver", "run", scene, "-o", results], dict(os.environ)
     if engine == "yade":
-        return (["yade", "-n", "-x", os.path.join(ROOT, "yade_runs", "run_scene.py"), scene, results],
+        threads = yade_threads(scene)
+        jobs = [f"-j{threads}"] if threads > 1 else []
+        return (["yade", "-n", *jobs, "-x", os.path.join(ROOT, "yade_runs", "run_scene.py"), scene, results],
                 clean_env())
     raise EngineError(f"unknown engine {engine!r} (known: {', '.join(ENGINES)})")
 
