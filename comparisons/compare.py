@@ -35,7 +35,7 @@ class Tolerances:
 
     DESCRIPTIONS = {
         "friction": "|relative difference of friction_steady_mean|",
-        "band": "|difference of shear_band_thickness| / grain size",
+        "band": "|difference of shear_band_thickness| / grain size (0 where the grains do not move along x)",
         "jump": "|difference of velocity_jump| / |upper body x velocity|",
         "detached": "|difference of detached_fraction|",
         "profile": "profile_distance",
@@ -57,6 +57,17 @@ def _check(measure, tolerance):
     return "pass" if abs(measure) <= tolerance else "fail"
 
 
+def band_for_comparison(analysis):
+    """The shear band thickness (m) that the band check compares: 0 when the free grains do not
+    move along x at all (the profile's largest mean v_x is not positive: all sliding is at the
+    upper body, a band of no thickness in the layer, where the summary reports none), else the
+    summary's (NaN when there is no profile)."""
+    band = analysis.band
+    if math.isfinite(band.vx_max) and not band.vx_max > 0:
+        return 0.0
+    return band.thickness
+
+
 def compare_pair(ref, other, tolerances):
     """Differences of ``other`` from ``ref`` (two :class:`~comparisons.analysis.FileAnalysis`).
 
@@ -72,7 +83,7 @@ def compare_pair(ref, other, tolerances):
     out["wall_seconds_ratio"] = _ratio(float(b["wall_seconds"]), float(a["wall_seconds"]))
     measures = {
         "friction": _ratio(out["friction_steady_mean"], abs(a["friction_steady_mean"])),
-        "band": _ratio(out["shear_band_thickness"], ref.grain_size),
+        "band": _ratio(band_for_comparison(other) - band_for_comparison(ref), ref.grain_size),
         "jump": _ratio(out["velocity_jump"], abs(speed)),
         "detached": out["detached_fraction"],
         "profile": out["profile_distance"],
