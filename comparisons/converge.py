@@ -93,7 +93,10 @@ def complete(results, scene=None, engine=None):
         return False
     skip = COST_ONLY.get(engine, ())
     mine = {k: v for k, v in planned.get(engine, {}).items() if k not in skip}
-    return all(recorded.get(engine, {}).get(k) == v for k, v in mine.items())
+    # a key added to the format since the run was recorded ran at its default
+    spec = formats.SCENE_SPEC.get(engine, {})
+    done = recorded.get(engine, {})
+    return all(done.get(k, spec[k].default if k in spec else None) == v for k, v in mine.items())
 
 
 def failed_marker(results):

@@ -173,3 +173,35 @@ def test_nscd_failing_ends_the_ladder(scene, tmp_path, monkeypatch, capsys):
     assert converge.main([str(path), "-o", str(tmp_path / "conv"), *LADDER, "--yade-threads", "1"]) == 2
     assert "nscd" in capsys.readouterr().err
     assert not (tmp_path / "conv" / "converge.json").exists()
+
+
+def test_a_run_recorded_before_a_key_existed_is_reused_at_its_default(scene, tmp_path):
+    path, calls = scene
+    out = tmp_path / "conv"
+    args = [str(path), "-o", str(out), *LADDER, "--yade-threads", "1"]
+    assert converge.main(args) == 0 and len(calls) == 4
+    # rewrite one results file's recorded scene without the newer yade.cohesion_bond key
+    import h5py
+    results = out / "runs" / f"{converge._stem(2.1e10)}.h5"
+    with h5py.File(results, "r+") as h:
+        import tomllib
+        scene = tomllib.loads(h.attrs["scene_toml"])
+        del scene["yade"]["cohesion_bond"]
+        h.attrs["scene_toml"] = formats.dump_toml(scene)
+    assert converge.main(args) == 0 and len(calls) == 4                  # reused: it ran the default
+    assert converge.main(args + ["--set", "yade.cohesion_bond=\"tensile\""]) == 0
+    assert len(calls) == 7 and [c["engine"] for c in calls[4:]] == ["yade"] * 3
+
+
+def test_tensile_bond_pulls_across_a_gap_and_breaks_at_its_strength():
+    import numpy as np
+    from yade_runs import contact_law
+    strength = np.array([0.4, 0.4, 0.4, 0.4, 0.0])
+    kn = np.full(5, 1e6)
+    gap = np.array([0.0, 1e-7, 3.9e-7, 4.1e-7, 1e-7])
+    in_contact = np.array([True, False, False, False, False])
+    pull, broken = contact_law.tensile_bond(strength, kn, gap, in_contact)
+    # overlapping: no pull (the cohesion is on the friction cap); across the gap kn gap, up to the
+    # strength; past it the bond breaks; no bond, no pull
+    assert pull == pytest.approx([0.0, 0.1, 0.39, 0.0, 0.0])
+    assert broken.tolist() == [False, False, False, True, False]

@@ -444,6 +444,12 @@ SCENE_SPEC = {
         "contact_step": _Spec("project", _choice("project", "yade"),
                               "friction, torques and cohesion by the project's step or YADE's law"),
         "threads": _Spec(1, _int_pos, "OpenMP threads"),
+        "cohesion_bond": _Spec("prestress", _choice("prestress", "tensile"),
+                               "how the project's step regularises cohesion: 'prestress' pulls a bonded "
+                               "pair together with its full cohesion while it touches (the elastic force "
+                               "balances it by an overlap); 'tensile' adds its cohesion to the friction "
+                               "cap while it overlaps and pulls only across an opened gap, a spring of "
+                               "the pair's stiffness breaking at its cohesion (no overlap at rest)"),
         "verlet_factor": _Spec(0.1, _nonneg, "collider sweep distance, fraction of the smallest grain size"),
         "length_unit": _Spec(0.0, _nonneg, "m per YADE length unit; 0 = the power of ten nearest the median "
                              "grain size (YADE's polyhedra tolerances are absolute lengths made for size ~1)"),

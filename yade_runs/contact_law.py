@@ -8,7 +8,8 @@ interaction and vectorised over all of them:
 - Coulomb friction with an incremental tangential spring, capped by ``mu`` times the total
   repulsive normal force, elastic plus viscous (:func:`friction_forces`);
 - cohesion, a constant attraction while the pair is in contact, kept across a zero-gap touch
-  (:func:`cohesion_state`);
+  (:func:`cohesion_state`), or (``yade.cohesion_bond = "tensile"``) a tensile bond
+  (:func:`tensile_bond`);
 - torques with the lever arm of the periodic image (fault 2), and the correction of the torque
   YADE's law puts on the image side of a pair through the periodic boundary.
 
@@ -200,6 +201,22 @@ def cohesion_state(in_contact, touched_prev, gap_prev, v_normal, dt, gap_toleran
     gap = np.where(in_contact, 0.0, gap_prev + v_normal * dt)
     touched = in_contact | (touched_prev & (gap <= gap_tolerance))
     return touched, np.where(touched, np.maximum(gap, 0.0), 0.0)
+
+
+def tensile_bond(strength, kn, gap, in_contact):
+    """``yade.cohesion_bond = "tensile"``: the pull of each bond and which bonds break this step.
+
+    A bond of strength ``strength`` (m,) N (cohesion x its contact points; 0 = no bond) pulls only
+    across the gap its pair has opened, ``kn gap`` (kn (m,) N/m, gap (m,) m >= 0), and breaks when
+    that would exceed its strength; while the pair overlaps it pulls not at all (its cohesion
+    raises the friction cap instead, as the NSCD law's mu (r_N + c) does). In the rigid limit
+    (kn -> inf) the net normal force of a touching pair is any value >= -strength at zero gap: the
+    NSCD engine's law, without the "prestress" bond's overlap of strength / kn at rest.
+    Returns (pull (m,) N >= 0, broken (m,) bool).
+    """
+    pull = np.where(in_contact, 0.0, kn * gap)
+    broken = (strength > 0) & ~in_contact & (pull > strength)
+    return np.where(broken | (strength <= 0), 0.0, np.minimum(pull, strength)), broken
 
 
 # Contact points of one pair as the NSCD narrow phase keeps them (solver/narrowphase.py): at most

@@ -172,7 +172,9 @@ class ContactStep:
                       - contact_law.contact_velocity(vel, angvel, unit_a, bond_lever_a))
             v_gap = np.where(bonded, contact_law.dot(v_bond, normal), v_normal)
             touched, gap = contact_law.cohesion_state(
-                in_contact, self.touched_prev[prev], self.gap_prev[prev], v_gap, dt, self.gap_tolerance)
+                in_contact, self.touched_prev[prev], self.gap_prev[prev], v_gap, dt,
+                # a tensile bond lets go at its strength (contact_law.tensile_bond), not at a gap
+                np.inf if self.scene["yade"]["cohesion_bond"] == "tensile" else self.gap_tolerance)
             touched &= in_contact | (prev >= 0)
             points = np.where(touched, self.points_prev[prev], -1)
             for k in np.flatnonzero(touched & (points < 0)):
@@ -204,7 +206,16 @@ class ContactStep:
         force_o, torque_o = built.unit_forces(pos)
         force_o[:n_unit] += built.unit_mass[:, None] * built.gravity
         torque_o += torque_fix
-        coh_force = -(cohesion * np.maximum(points, 0) * touched)[:, None] * normal
+        strength = cohesion * np.maximum(points, 0) * touched
+        if self.scene["yade"]["cohesion_bond"] == "tensile" and cohesion > 0:
+            pull, broken = contact_law.tensile_bond(strength, kn, gap, in_contact)
+            touched = touched & ~broken
+            points = np.where(broken, -1, points)
+            gap = np.where(broken, 0.0, gap)
+            cap_cohesion = strength * in_contact
+        else:
+            pull, cap_cohesion = strength, np.zeros(m)
+        coh_force = -pull[:, None] * normal
         f_coh, t_coh = contact_law.apply_jacobian_transpose(coh_force, unit_a, unit_b, bond_lever_a, bond_lever_b,
                                                             n_unit + 1)
         vel_free = vel + dt * built.inv_mass_pad * (force_o + f_coh)
@@ -215,7 +226,7 @@ class ContactStep:
         ft_prev = np.vstack([self.ft_prev, np.zeros((1, 3))])[prev]
         spring_trial, _ = contact_law.friction_forces(ft_prev, normal, v_rel, kt, np.full(m, np.inf), dt,
                                                       np.zeros((m, 3)))
-        sliding = np.linalg.norm(spring_trial, axis=1) >= physics["friction"] * fe
+        sliding = np.linalg.norm(spring_trial, axis=1) >= physics["friction"] * (fe + cap_cohesion)
         c_tangent = np.where(sliding, 0.0, c * (kt / kn))
         lam, iterations = contact_law.solve_damping(c, c_tangent, normal, unit_a, unit_b, lever_a, lever_b,
                                                     vel_free, angvel_free, built.inv_mass_pad, inv_inertia, dt)
@@ -229,8 +240,8 @@ class ContactStep:
         # test's friction went from 0.49-0.57 to 1.35-3.0. Not done: the chain still bounces at
         # ~ dt / beta of the impact speed.)
         lam_n = np.maximum(lam_n, -fe)
-        ft, f_tangent = contact_law.friction_forces(ft_prev, normal, v_rel, kt, physics["friction"] * (fe + lam_n),
-                                                    dt, lam_t)
+        ft, f_tangent = contact_law.friction_forces(ft_prev, normal, v_rel, kt,
+                                                    physics["friction"] * (fe + lam_n + cap_cohesion), dt, lam_t)
         ft[~in_contact] = 0.0
         force_b = (lam_n[:, None] * normal + f_tangent) * in_contact[:, None]
 
