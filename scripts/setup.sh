@@ -31,18 +31,25 @@ fi
 # The NSCD engine's numba kernels, compiled ahead of the first run into numba's cache (cache=True:
 # solver/**/__pycache__/*.nbi, *.nbc of this checkout, or $NUMBA_CACHE_DIR when set): a short run of
 # the demo's scene on the tiny sample, plain and cohesive (the cohesive law has kernels of its
-# own). A fresh clone's first run otherwise spends ~150 s compiling; with the cache warm, this
-# step takes seconds and the demo's NSCD run loads its kernels.
-warm=$(mktemp -d)
-trap 'rm -rf "$warm"' EXIT
-t0=$(date +%s)
-.venv/bin/python -m tribogen generate configs/samples/tiny.toml -o "$warm/tiny.h5" >/dev/null
-for cohesion in 0.0 0.1; do
-  .venv/bin/python -m comparisons scene configs/scenes/default_shear.toml --sample "$warm/tiny.h5" \
-    --pressure 5e8 --set physics.cohesion=$cohesion --set run.duration=6e-7 --set run.snapshot_times=[6e-7] \
-    -o "$warm/warm.toml" >/dev/null
-  NUMBA_NUM_THREADS=1 .venv/bin/python -m solver run "$warm/warm.toml" -o "$warm/warm.h5" \
-    --progress-interval 1e9 >/dev/null 2>"$warm/warm.log" \
-    || { echo "setup: the NSCD warm-up run failed:" >&2; tail -n 5 "$warm/warm.log" >&2; exit 1; }
-done
-echo "setup: NSCD kernels compiled into numba's cache ($(( $(date +%s) - t0 )) s)" >&2
+# own). A fresh clone's first run otherwise spends ~150 s compiling. Done again when the solver's
+# sources change (a stamp beside the cache: deleting the cache deletes it).
+sources=$(find solver -name '*.py' -print0 | sort -z | xargs -0 sha1sum | sha1sum | cut -c1-12)
+stamp_dir=${NUMBA_CACHE_DIR:-solver/__pycache__}
+if [ ! -f "$stamp_dir/.warm-$sources" ]; then
+  warm=$(mktemp -d)
+  trap 'rm -rf "$warm"' EXIT
+  t0=$(date +%s)
+  .venv/bin/python -m tribogen generate configs/samples/tiny.toml -o "$warm/tiny.h5" >/dev/null 2>&1
+  for cohesion in 0.0 0.01; do
+    .venv/bin/python -m comparisons scene configs/scenes/demo_agree.toml --sample "$warm/tiny.h5" \
+      --pressure 5e7 --set physics.cohesion=$cohesion --set run.duration=6e-7 --set run.snapshot_times=[6e-7] \
+      -o "$warm/warm.toml" >/dev/null 2>&1
+    NUMBA_NUM_THREADS=1 .venv/bin/python -m solver run "$warm/warm.toml" -o "$warm/warm.h5" \
+      --progress-interval 1e9 >/dev/null 2>"$warm/warm.log" \
+      || { echo "setup: the NSCD warm-up run failed:" >&2; tail -n 5 "$warm/warm.log" >&2; exit 1; }
+  done
+  mkdir -p "$stamp_dir"
+  rm -f "$stamp_dir"/.warm-*
+  touch "$stamp_dir/.warm-$sources"
+  echo "setup: NSCD kernels compiled into numba's cache ($(( $(date +%s) - t0 )) s)" >&2
+fi
