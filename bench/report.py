@@ -95,7 +95,9 @@ GOALS = [
      {"case": "Box_Stacks", "solver": "matrix-free", "tolerance": 1e-6}, "x_siconos", "x", lambda v: v >= 10),
     ("solver: assembled path >= Siconos on FCLIB's one-contact CubeH8 at 1e-4", "bench_nlgs",
      {"case": "CubeH8", "solver": "assembled", "tolerance": 1e-4}, "x_siconos", "x", lambda v: v >= 1),
-    ("comparisons: `make demo` on the default sample (no goal)", "make_demo",
+    ("comparisons: `make demo` ends with \"agree\" in at most 5 min after set-up, fresh clone (issue 26)", "make_demo",
+     {"case": "agreement scene, tiny sample", "verdict": "agree"}, "total_seconds", "s", lambda v: v <= 300),
+    ("comparisons: `make demo` on the default sample (the surrogate; no goal)", "make_demo",
      {"case": "default sample"}, "total_seconds", "s", None),
 ]
 
