@@ -3,7 +3,7 @@
 # expected to agree, in demo/ (or $DEMO_DIR):
 #   1. tribogen generates the tiny sample (45 grains, $AGREE_SAMPLE)   -> demo/sample.h5
 #   2. the agreement scene is written beside it ($AGREE_TEMPLATE)     -> demo/agree.toml
-#      (in both engines' valid regime: sliding at 0.1 m/s under 50 MPa with YADE at
+#      (in both engines' valid regime: sliding at 0.1 m/s under 5 MPa with YADE at
 #      E = 2.1e11 Pa, a penalty near the rigid limit: the template says why each value)
 #   3. the NSCD engine runs it (one core: its kernels were compiled into numba's cache by
 #      `make setup`), then YADE alone on the free cores (`yade -jN`)
@@ -22,7 +22,7 @@ PY=${DEMO_PYTHON:-.venv/bin/python}   # tests: the interpreter of the pipeline
 OUT=${DEMO_DIR:-demo}
 AGREE_SAMPLE=configs/samples/tiny.toml
 AGREE_TEMPLATE=configs/scenes/demo_agree.toml
-AGREE_PRESSURE=5e7  # Pa (see the template)
+AGREE_PRESSURE=5e6  # Pa (see the template)
 # the surrogate (DEMO_SURROGATE=1): DEMO_SAMPLE_CONFIG=configs/samples/tiny.toml runs it on 45 grains
 SAMPLE_CONFIG=${DEMO_SAMPLE_CONFIG:-configs/samples/default.toml}
 SCENE_TEMPLATE=configs/scenes/default_shear.toml

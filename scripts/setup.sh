@@ -42,7 +42,7 @@ if [ ! -f "$stamp_dir/.warm-$sources" ]; then
   .venv/bin/python -m tribogen generate configs/samples/tiny.toml -o "$warm/tiny.h5" >/dev/null 2>&1
   for cohesion in 0.0 0.01; do
     .venv/bin/python -m comparisons scene configs/scenes/demo_agree.toml --sample "$warm/tiny.h5" \
-      --pressure 5e7 --set physics.cohesion=$cohesion --set run.duration=6e-7 --set run.snapshot_times=[6e-7] \
+      --pressure 5e6 --set physics.cohesion=$cohesion --set run.duration=6e-7 --set run.snapshot_times=[6e-7] \
       -o "$warm/warm.toml" >/dev/null 2>&1
     NUMBA_NUM_THREADS=1 .venv/bin/python -m solver run "$warm/warm.toml" -o "$warm/warm.h5" \
       --progress-interval 1e9 >/dev/null 2>"$warm/warm.log" \
