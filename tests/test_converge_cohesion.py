@@ -205,3 +205,36 @@ def test_tensile_bond_pulls_across_a_gap_and_breaks_at_its_strength():
     # strength; past it the bond breaks; no bond, no pull
     assert pull == pytest.approx([0.0, 0.1, 0.39, 0.0, 0.0])
     assert broken.tolist() == [False, False, False, True, False]
+
+
+@pytest.mark.yade
+def test_tensile_bond_in_yade_holds_half_its_threshold_opening_and_breaks_at_twice(tmp_path):
+    """The bonded column of tests/test_yade_cohesion.py with yade.cohesion_bond = "tensile": no
+    pull at rest, so the interfaces open under the pull P by P / kn each (the prestress bond
+    closes them by as much: the sign tells the two apart) and hold; at twice the threshold the
+    top cube leaves."""
+    from yade_runs import handmade
+    if handmade.yade_executable() is None:
+        pytest.skip("yade is not installed")
+    from tests.test_yade_physics import A, DENSITY, YOUNG, box_at, final_snapshot, run_scene
+    cohesion = 1e-3
+    threshold = 4 * cohesion
+    columns = {"hold": 0.5, "break": 2.0}
+    boxes, groups = [], {}
+    for k, (name, factor) in enumerate(columns.items()):
+        x = 4 * A * k
+        boxes += [box_at(x, 0.0, -A, "base"), box_at(x, 0.0, 0.0, "low"), box_at(x, 0.0, A, name)]
+        groups[name] = {"motion": "rigid", "blocked": [], "force_z": [[0.0, 0.0], [0.0005, factor * threshold]]}
+    duration = 0.002
+    scene = {"physics": {"density": DENSITY, "friction": 0.3, "cohesion": cohesion, "restitution": 0.0},
+             "groups": {"base": {"motion": "fixed"}, "low": {"motion": "free"}, **groups},
+             "run": {"duration": duration, "series_interval": duration / 20,
+                     "snapshot_times": [0.0, duration], "monitor": "break"},
+             "yade": {"cohesion_bond": "tensile"}}
+    r = run_scene(tmp_path, boxes, ["base", "low", *columns], scene, lx=0.02, ly=0.02)
+    first, last = r.snapshots[0][1], final_snapshot(r)
+    rise = last["position"][:, 2] - first["position"][:, 2]
+    elastic = threshold / (YOUNG * A)        # 4 C over the face's stiffness E A
+    assert rise[1] == pytest.approx(0.5 * elastic, rel=0.15), rise[1]      # low: one interface open by P / kn
+    assert rise[2] == pytest.approx(elastic, rel=0.15), rise[2]            # hold: two
+    assert rise[5] > 0.1 * A, rise[5]                                      # break: gone
