@@ -12,7 +12,7 @@
 #      ending with its verdict: "agree" is expected here; anything else exits 3
 # DEMO_SURROGATE=1 then adds the second, explained example: the fast surrogate of the default
 # validation scene on the default sample (configs/scenes/default_shear.toml, YADE 100x too soft
-# for the rigid limit at 500 MPa), both engines in parallel -> demo/surrogate/, whose verdict is
+# for the rigid limit at 500 MPa), NSCD then YADE as above -> demo/surrogate/, whose verdict is
 # "disagree" (README, "Why the engines disagree").
 # Each stage's wall time goes to demo/timings.txt. Any failing stage stops the script with a
 # message and a non-zero status; nothing is skipped or faked.
@@ -145,14 +145,8 @@ if [ "${DEMO_SURROGATE:-0}" = 1 ]; then
   "$PY" -m comparisons scene "$SCENE_TEMPLATE" --sample "$SUR/sample.h5" --pressure "$PRESSURE" \
     -o "$SUR/default_shear.toml" >/dev/null
   rm -f "$SUR/nscd.h5" "$SUR/yade.h5"
-  run_nscd "$SUR" "$SUR/default_shear.toml" &
-  pid_nscd=$!
-  run_yade "$SUR" "$SUR/default_shear.toml" 1 &
-  pid_yade=$!
-  trap 'kill $pid_nscd $pid_yade 2>/dev/null || true' INT TERM
-  wait $pid_nscd || true
-  wait $pid_yade || true
-  trap - INT TERM
+  run_nscd "$SUR" "$SUR/default_shear.toml"
+  run_yade "$SUR" "$SUR/default_shear.toml" "$YADE_THREADS"
   check "$SUR"
   sur_verdict=$(report "$SUR")
   echo "demo: the surrogate ($SUR/report/index.html): verdict $sur_verdict, as expected of a YADE" \

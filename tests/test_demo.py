@@ -70,9 +70,8 @@ def test_the_surrogate_is_a_second_explained_example(demo):
     proc, calls = run(DEMO_YADE_THREADS="2", DEMO_SURROGATE="1", DEMO_STANDIN_MU_YADE_DEFAULT_SHEAR="0.55",
                       DEMO_SAMPLE_CONFIG="configs/samples/tiny.toml")
     assert proc.returncode == 0, proc.stderr
-    # the surrogate's engines side by side, one core each
-    assert calls[:2] == ["nscd 1 agree", "yade 2 agree"]
-    assert sorted(calls[2:]) == ["nscd 1 default_shear", "yade 1 default_shear"]
+    # the surrogate's engines one after the other too
+    assert calls == ["nscd 1 agree", "yade 2 agree", "nscd 1 default_shear", "yade 2 default_shear"]
     assert "the surrogate" in proc.stderr and "verdict disagree" in proc.stderr
     assert last_line(proc.stderr).startswith("demo: verdict: agree")
     assert (out / "surrogate" / "report" / "index.html").exists()
