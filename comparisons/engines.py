@@ -105,8 +105,13 @@ def nscd_in_process(scene, results, log, timeout=None):
     """NSCD in this process (``solver.run.run``): its compiled kernels then serve every later run
     of the process (a Dask worker's). Returns (exit status, wall s, CPU s of this thread): 130
     when ``timeout`` stopped it, 2 on bad input (its one-line error in the log)."""
+    import numba
+
     from solver.run import run as run_nscd
     from tribogen.formats import FormatError
+    # a Dask worker is one core of the machine (one worker a core): one numba thread, so that
+    # the parallel sweep (docs/nlgs.md) never wakes a thread another worker's run is using
+    numba.set_num_threads(1)
     start, cpu = time.perf_counter(), time.thread_time()
     with open(log, "w") as fh:
         try:

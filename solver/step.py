@@ -73,8 +73,8 @@ NEWTON_MASS_RATIO = 100.0
 # thread wake-up per step, which small scenes (and loaded machines) do not repay.
 PARALLEL_PAIRS = 512
 # From this many contact points on, the NLGS sweeps slabs of the sample in parallel
-# (solver.nlgs.parallel; docs/nlgs.md, Parallel sweeps): 2 x threads slabs or a multiple, each
-# at least two grain reaches wide. Below it a problem is swept whole by one thread.
+# (solver.nlgs.parallel; docs/nlgs.md, Parallel sweeps): one slab a thread, each at least four
+# grain reaches wide. Below it a problem is swept whole by one thread.
 PARALLEL_CONTACTS = 4096
 
 
@@ -473,10 +473,10 @@ class Engine:
 
     def _plan_slabs(self, threads):
         """The slabs of the parallel sweep (``solver.nlgs.parallel.slab_partition``): along x
-        (or y when only y is periodic, or the longer side), 2 x ``threads`` of them or the largest
-        multiple of that keeping each at least two reaches of the widest grain wide; bodies
-        wider than half a slab (a rigid first body) are swept after the slabs, by one thread.
-        ``self.slabs`` = 0: no partition (one thread, or the sample too narrow)."""
+        (or y when only y is periodic, or the longer side), one a thread, or fewer when a slab
+        would be narrower than four reaches of the widest grain (a body then touches one border
+        plane at most); bodies wider than half a slab (a rigid first body) are swept after the
+        slabs, by one thread. ``self.slabs`` = 0: no partition (one thread, or too narrow)."""
         m = self.model
         self.planned_threads = threads
         self.slab_axis = 0 if m.periodic_x or not (m.periodic_y or m.ly > m.lx) else 1
@@ -484,8 +484,8 @@ class Engine:
         length = float(m.lx if self.slab_axis == 0 else m.ly)
         grains = self.moving & (self.body_reach < 0.125 * length)
         reach = float(self.body_reach[grains].max()) if grains.any() else length
-        fit = int(length // (2.0 * reach)) if reach > 0 else 0
-        self.slabs = 2 * threads * max(1, fit // (2 * threads)) if threads > 1 and fit >= 2 else 0
+        fit = int(length // (4.0 * reach)) if reach > 0 else 0
+        self.slabs = min(threads, fit) if threads > 1 and fit >= 2 else 0
         width = length / self.slabs if self.slabs else length
         self.slab_serial = self.moving & (self.body_reach > 0.5 * width)
 

@@ -34,7 +34,7 @@ def slab_of(x, n_slab, length=1.0):
     return np.minimum((np.mod(x, length) / length * n_slab).astype(int), n_slab - 1)
 
 
-@pytest.mark.parametrize("n_slab", [2, 4, 6, 8])
+@pytest.mark.parametrize("n_slab", [2, 3, 4])
 def test_slab_partition_keeps_the_tasks_of_a_phase_apart(n_slab):
     position, a, b = periodic_bodies(1)
     serial = np.zeros(len(position), dtype=np.bool_)
@@ -43,28 +43,34 @@ def test_slab_partition_keeps_the_tasks_of_a_phase_apart(n_slab):
     n_serial = slab_partition(a, b, position, 0, 0.0, 1.0, True, n_slab, serial, keys)
     touched, slot_a, slot_b = _touched_bodies(a, b, len(position))
     assert check_partition(slot_a, slot_b, keys, len(touched))
-    # brute force: which contacts may not run in a slab task
+    # brute force: the slab of every body, the plane of every crossing contact
     s = slab_of(position[:, 0], n_slab)
+    planes = {}
+    for c in range(len(a)):
+        if a[c] >= 0 and not serial[a[c]] and not serial[b[c]] and s[a[c]] != s[b[c]]:
+            lo, hi = sorted((s[a[c]], s[b[c]]))
+            plane = hi if hi == lo + 1 else (0 if (lo, hi) == (0, n_slab - 1) else None)
+            if n_slab == 2:
+                plane = 0 if abs(position[a[c], 0] - position[b[c], 0]) > 0.5 else 1
+            for body in (a[c], b[c]):
+                planes.setdefault(body, set()).add(plane)
     expected = 0
     for c in range(len(a)):
+        phase, task = divmod(int(keys[c]), TASK_STRIDE)
         if (a[c] >= 0 and serial[a[c]]) or serial[b[c]]:
-            expected += 1
-            assert keys[c] == SERIAL_PHASE * TASK_STRIDE
-            continue
-        if a[c] < 0:
-            assert keys[c] % TASK_STRIDE == s[b[c]]
-            continue
-        gap = (s[b[c]] - s[a[c]]) % n_slab
-        if gap not in (0, 1, n_slab - 1):
-            expected += 1
-            assert keys[c] // TASK_STRIDE == SERIAL_PHASE
+            assert phase == SERIAL_PHASE
+        elif a[c] < 0 or s[a[c]] == s[b[c]]:
+            assert (phase, task) == (0, s[b[c]])
         else:
-            task = keys[c] % TASK_STRIDE
-            assert keys[c] // TASK_STRIDE == task % 2
-            assert {s[a[c]], s[b[c]]} <= {task, (task + 1) % n_slab}
+            crossing = planes[a[c]] | planes[b[c]]
+            if len(crossing) == 1 and None not in crossing:
+                assert (phase, task) == (1, crossing.pop())
+            else:
+                assert phase == SERIAL_PHASE
+        expected += phase == SERIAL_PHASE
     assert n_serial == expected
-    if n_slab >= 4:
-        assert n_serial < 0.1 * len(a)
+    assert n_serial < 0.1 * len(a)
+    assert (keys // TASK_STRIDE == 1).sum() > 0
 
 
 def test_check_partition_sees_two_tasks_of_a_phase_on_one_body():
@@ -76,7 +82,7 @@ def test_check_partition_sees_two_tasks_of_a_phase_on_one_body():
     assert not check_partition(slot_a, slot_b, shared, 4)
 
 
-def local_problem(seed, n_slab=4, n_body=60):
+def local_problem(seed, n_slab=3, n_body=60):
     """A rigid point-contact problem on ``periodic_bodies`` (cohesion on a third of the
     contacts), its free velocity and the slab partition of its bodies."""
     rng = np.random.default_rng(50 + seed)
@@ -118,7 +124,7 @@ def test_partitioned_solve_meets_the_dense_reference(seed, acceleration):
 
 @pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="numba has one thread here")
 def test_partitioned_solve_is_the_same_on_one_and_two_threads():
-    problem, v_free, keys = local_problem(3, n_slab=8)
+    problem, v_free, keys = local_problem(3, n_slab=4)
     before = numba.get_num_threads()
     try:
         numba.set_num_threads(1)
@@ -185,7 +191,7 @@ def layer_engine(tmp_path, threads, monkeypatch):
 def test_the_engine_sweeps_slabs_in_parallel_and_agrees_with_one_thread(tmp_path, monkeypatch):
     engines = {t: layer_engine(tmp_path, t, monkeypatch) for t in (1, 2)}
     partitioned, state_p = engines[2]
-    assert partitioned.slabs == 4 and partitioned.slab_axis == 0 and partitioned.slab_periodic
+    assert partitioned.slabs == 2 and partitioned.slab_axis == 0 and partitioned.slab_periodic
     for _ in range(20):
         for threads, (engine, state) in engines.items():
             seen_threads(monkeypatch, threads)
@@ -196,7 +202,9 @@ def test_the_engine_sweeps_slabs_in_parallel_and_agrees_with_one_thread(tmp_path
                                                   partitioned.solver_b[:len(keys)],
                                                   partitioned.model.n_body)
         assert check_partition(slot_a, slot_b, keys, len(touched))
-        assert len(np.unique(keys)) == 4 and partitioned.serial_contacts == 0
+        # the two slabs, the two planes between them (the periodic seam one of them)
+        assert set(np.unique(keys)) == {0, 1, TASK_STRIDE, TASK_STRIDE + 1}
+        assert partitioned.serial_contacts == 0
     (_, one), (_, two) = engines[1], engines[2]
     assert np.allclose(one.velocity, two.velocity, rtol=0, atol=1e-6 * 0.3)
     assert np.allclose(one.position, two.position, rtol=0, atol=1e-9)

@@ -24,8 +24,8 @@ from solver.nlgs.schedule import (STALL_SWEEPS, _adapt_relaxation, _change_stop,
 from solver.nlgs.newton import (NEWTON_STALL_ITERATIONS, NEWTON_STALL_MAX, NEWTON_STALL_SWEEPS,
                                 _stall_newton)
 from solver.nlgs.islands import ISLAND_LARGEST, _contact_islands, _island_order, _solve_islands
-from solver.nlgs.parallel import (_anderson_step_grouped,
-                                  _grouped_natural_map_sums, _sweep_phases, group_bounds)
+from solver.nlgs.parallel import (_anderson_step_grouped, _grouped_natural_map_sums,
+                                  _sweep_phases, chunk_bounds, group_bounds)
 
 
 @jit(inline="always")
@@ -167,9 +167,17 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
     n_groups = max(group_start.shape[0] - 1, 0)
     group_acc = np.zeros((n_groups, MAXM_WIDTH))
     group_sums = np.zeros((n_groups, 3))
-    check_sums = np.zeros((n_groups, 3))
-    aa_scratch = np.zeros((n_groups, 2 * ANDERSON_MEMORY + 1))
-    aa_counts = np.zeros(n_groups, dtype=np.int64)
+    # the sums and Anderson's passes by chunks of rows on a partition of several tasks; on one
+    # task one chunk (the serial order of summation: the serial solve's iterates)
+    chunk_start = np.zeros(0, dtype=np.int64)
+    if n_groups > 1:
+        chunk_start = chunk_bounds(n_c)
+    elif n_groups == 1:
+        chunk_start = np.array([0, n_c], dtype=np.int64)
+    n_chunks = max(chunk_start.shape[0] - 1, 0)
+    check_sums = np.zeros((n_chunks, 3))
+    aa_scratch = np.zeros((n_chunks, 2 * ANDERSON_MEMORY + 1))
+    aa_counts = np.zeros(n_chunks, dtype=np.int64)
     error = np.inf
     sweeps = 0
     updates = 0
@@ -242,14 +250,14 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
             if stop:
                 break
         elif _check_due(gated, sweeps, next_check, sum_dr, sum_r, tol) or sweeps == max_sweeps:
-            sum_f, sum_u, sum_rr = _sums(partitioned, group_start, check_sums, point, rows, v_work,
+            sum_f, sum_u, sum_rr = _sums(partitioned, chunk_start, check_sums, point, rows, v_work,
                                          ia, ib, r_work)
             checks += 1
             error = _relative_error(sum_f, sum_q, sum_u, sum_rr)
             if error <= tol and unsynced:
                 _resync(point, rows, bodies, v_work, v_start, ia, ib, none, r_work)
                 unsynced = 0
-                sum_f, sum_u, sum_rr = _sums(partitioned, group_start, check_sums, point, rows,
+                sum_f, sum_u, sum_rr = _sums(partitioned, chunk_start, check_sums, point, rows,
                                              v_work, ia, ib, r_work)
                 error = _relative_error(sum_f, sum_q, sum_u, sum_rr)
             if error <= tol:
@@ -269,7 +277,7 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
                 if kept:
                     # (else r and v are as the sweeps left them: the solve goes on unchanged)
                     sweeps += iterations
-                    sum_f, sum_u, sum_rr = _sums(partitioned, group_start, check_sums, point,
+                    sum_f, sum_u, sum_rr = _sums(partitioned, chunk_start, check_sums, point,
                                                  rows, v_work, ia, ib, r_work)
                     error = _relative_error(sum_f, sum_q, sum_u, sum_rr)
                     if error <= tol or sweeps >= max_sweeps:
@@ -308,7 +316,7 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
         elif acceleration == ACCELERATION_ANDERSON and sweeps < max_sweeps and \
                 sweeps % ANDERSON_STRIDE == 0:
             if partitioned:
-                n_moved = _anderson_step_grouped(group_start, r_work, r_start, cohesion_work,
+                n_moved = _anderson_step_grouped(chunk_start, r_work, r_start, cohesion_work,
                                                  mu_work, history, prev, gram, aa_state, quiet,
                                                  move, moved, v_work, v_history, v_prev,
                                                  aa_scratch, aa_counts)
@@ -336,7 +344,7 @@ def solve_nlgs(body_a, body_b, Ha, Hb, inv_mass, v, w, mu, cohesion, r, tol, max
     if unsynced:
         _resync(point, rows, bodies, v_work, v_start, ia, ib, none, r_work)
         if norm_kind == NORM_NATURAL:
-            sum_f, sum_u, sum_rr = _sums(partitioned, group_start, check_sums, point, rows, v_work,
+            sum_f, sum_u, sum_rr = _sums(partitioned, chunk_start, check_sums, point, rows, v_work,
                                          ia, ib, r_work)
             error = _relative_error(sum_f, sum_q, sum_u, sum_rr)
     for s in range(n_b):

@@ -10,12 +10,13 @@ is valid when the contacts of two tasks of one phase share no movable body: ever
 update then reads and writes only its own task's bodies, with no lock and no race, and the
 iterates do not depend on the number of threads or their timing.
 
-:func:`slab_partition` builds one from slabs along one axis (``docs/nlgs.md``, *Parallel
-sweeps*): each movable body belongs to the slab of its centre; task s holds the contacts inside
-slab s and those between s and s + 1; even tasks form phase 0, odd ones phase 1, so two tasks
-of one phase never touch a common slab (with periodic slabs their number must be even). The
-contacts of a body that spans several slabs (a rigid first body) and of pairs farther apart than
-neighbouring slabs go to a last phase, swept by one thread.
+:func:`slab_partition` builds one from slabs along one axis, one a thread (``docs/nlgs.md``,
+*Parallel sweeps*): each movable body belongs to the slab of its centre; phase 0 sweeps each
+slab's inner contacts, a thread a slab, so that a thread keeps its bodies in its own cache;
+phase 1 the contacts across each border plane, the planes in parallel. The contacts of a body
+wider than a slab (a rigid first body), of a body that crosses two planes and of pairs farther
+apart than neighbouring slabs go to a last phase, swept by the calling thread. The natural-map
+sums and Anderson's passes run over fixed chunks of rows (``chunk_bounds``).
 """
 import math
 
@@ -30,6 +31,10 @@ from solver.nlgs.norms import (MAXM_ACTIVE, MAXM_DVDV, MAXM_DVDVRR, MAXM_DVOR, M
 from solver.nlgs.sweep import _sweep_body
 
 TASK_STRIDE = 1 << 20
+# The natural-map sums and Anderson's passes run over chunks of this many rows (their partial
+# sums added in chunk order: the same whatever the number of threads), not over the tasks,
+# whose sizes differ (slabs against the border planes)
+CHUNK_ROWS = 2048
 # From this many contacts on, an engine on one thread passes a partition of one task: the same
 # iterates as the serial sweep, compiled as a parallel region (1.7 times faster on the paper's
 # loaded column: 0.98 against 1.69 ms a sweep of 31,690 points, docs/nlgs.md); entering the
@@ -58,36 +63,72 @@ def _slab_of(x, x0, length, periodic, n_slab):
 @jit
 def slab_partition(solver_a, solver_b, position, axis, x0, length, periodic, n_slab,
                    serial_body, out):
-    """Write ``out`` (n_c,) int64: each contact's partition key on ``n_slab`` slabs of
-    [x0, x0 + length) along ``axis``; returns the number of contacts left to the serial phase.
+    """Write ``out`` (n_c,) int64: each contact's partition key over ``n_slab`` slabs of
+    [x0, x0 + length) along ``axis`` (one slab a thread); returns the number of contacts left
+    to the serial phase.
 
-    solver_a, solver_b (n_c,) int64: the movable bodies (-1: fixed); position (n_body, 3) m;
-    periodic: the axis wraps (then ``n_slab`` must be even); serial_body (n_body,) bool: bodies
-    whose contacts go to the serial phase (bodies wider than a slab).
+    Phase 0, task s: the contacts inside slab s (or between slab s and a fixed body). Phase 1,
+    task p: the contacts across plane p, the border between slab p - 1 and slab p (with periodic
+    slabs plane 0 is the seam between the last and the first). A body whose contacts cross two
+    planes (a slab narrower than its reach) would join two tasks of phase 1: its crossing contacts
+    go to the serial phase, as do those of ``serial_body`` (bodies wider than a slab) and those
+    between slabs that are not neighbours. solver_a, solver_b (n_c,) int64: the movable bodies
+    (-1: fixed); position (n_body, 3) m.
     """
+    n_c = solver_a.shape[0]
+    plane_of = np.full(position.shape[0], -1, dtype=np.int64)
+    crossing = np.full(n_c, -1, dtype=np.int64)
+    for c in range(n_c):
+        a = solver_a[c]
+        b = solver_b[c]
+        if a < 0 or b < 0 or serial_body[a] or serial_body[b]:
+            continue
+        sa = _slab_of(position[a, axis], x0, length, periodic, n_slab)
+        sb = _slab_of(position[b, axis], x0, length, periodic, n_slab)
+        if sa == sb:
+            continue
+        lo, hi = min(sa, sb), max(sa, sb)
+        if periodic and n_slab == 2:
+            # both planes join slabs 0 and 1: the seam when the centres are half a period apart
+            fa = (position[a, axis] - x0) / length
+            fb = (position[b, axis] - x0) / length
+            gap = abs((fa - math.floor(fa)) - (fb - math.floor(fb)))
+            plane = 0 if gap > 0.5 else 1
+        elif hi == lo + 1:
+            plane = hi
+        elif periodic and lo == 0 and hi == n_slab - 1:
+            plane = 0
+        else:
+            continue
+        crossing[c] = plane
+        for body in (a, b):
+            if plane_of[body] == -1:
+                plane_of[body] = plane
+            elif plane_of[body] != plane:
+                plane_of[body] = -2
     n_serial = 0
-    for c in range(solver_a.shape[0]):
+    for c in range(n_c):
         a = solver_a[c]
         b = solver_b[c]
         if (a >= 0 and serial_body[a]) or (b >= 0 and serial_body[b]) or (a < 0 and b < 0):
             out[c] = partition_key(SERIAL_PHASE, 0)
             n_serial += 1
             continue
-        sa = _slab_of(position[a, axis], x0, length, periodic, n_slab) if a >= 0 else -1
-        sb = _slab_of(position[b, axis], x0, length, periodic, n_slab) if b >= 0 else -1
-        if sa < 0:
-            s = sb
-        elif sb < 0 or sa == sb:
-            s = sa
-        elif sb == sa + 1 or (periodic and sb == (sa + 1) % n_slab):
-            s = sa
-        elif sa == sb + 1 or (periodic and sa == (sb + 1) % n_slab):
-            s = sb
-        else:
-            out[c] = partition_key(SERIAL_PHASE, 0)
+        if crossing[c] >= 0:
+            if plane_of[a] == -2 or plane_of[b] == -2:
+                out[c] = partition_key(SERIAL_PHASE, 0)
+                n_serial += 1
+            else:
+                out[c] = partition_key(1, crossing[c])
+            continue
+        body = a if a >= 0 else b
+        s = _slab_of(position[body, axis], x0, length, periodic, n_slab)
+        other = b if a >= 0 else -1
+        if other >= 0 and _slab_of(position[other, axis], x0, length, periodic, n_slab) != s:
+            out[c] = partition_key(SERIAL_PHASE, 0)     # slabs that are not neighbours
             n_serial += 1
             continue
-        out[c] = partition_key(s % 2, s)
+        out[c] = partition_key(0, s)
     return n_serial
 
 
@@ -109,6 +150,17 @@ def check_partition(slot_a, slot_b, keys, n_b):
                 elif owner[body] != keys[c]:
                     return False
     return True
+
+
+@jit
+def chunk_bounds(n):
+    """(n_chunks + 1,) int64 starts of the CHUNK_ROWS-row chunks of n rows."""
+    n_chunks = max(1, (n + CHUNK_ROWS - 1) // CHUNK_ROWS)
+    out = np.empty(n_chunks + 1, dtype=np.int64)
+    for k in range(n_chunks):
+        out[k] = k * CHUNK_ROWS
+    out[n_chunks] = n
+    return out
 
 
 @jit
@@ -150,6 +202,17 @@ def _sweep_phases(phase_start, group_start, order, point, rows, bodies, v, ia, i
     for p in range(phase_start.shape[0] - 1):
         g0 = phase_start[p]
         n_g = phase_start[p + 1] - g0
+        if n_g == 1:
+            # one task (the serial phase): no parallel region, whose start costs 0.07-0.12 ms
+            # on this machine's two cores
+            group_acc[g0, :] = 0.0
+            s_dr, s_r, done = _sweep_body(order[group_start[g0]:group_start[g0 + 1]], point,
+                                          rows, bodies, v, ia, ib, none, r, relaxation, idle,
+                                          sweep, skip_open, maxm, group_acc[g0])
+            group_sums[g0, 0] = s_dr
+            group_sums[g0, 1] = s_r
+            group_sums[g0, 2] = done
+            continue
         for k in prange(n_g):
             g = g0 + k
             group_acc[g, :] = 0.0
@@ -176,8 +239,9 @@ def _sweep_phases(phase_start, group_start, order, point, rows, bodies, v, ia, i
 
 @jit(parallel=True)
 def _grouped_natural_map_sums(group_start, point, rows, v, ia, ib, r, group_sums):
-    """``_rows_natural_map_sums`` group by group in parallel, added in group order: the same
-    sums whatever the number of threads (``group_sums`` (n_g, 3) scratch)."""
+    """``_rows_natural_map_sums`` over the row ranges of ``group_start`` (``chunk_bounds``) in
+    parallel, added in order: the same sums whatever the number of threads (``group_sums``
+    (n_g, 3) scratch)."""
     n_g = group_start.shape[0] - 1
     for g in prange(n_g):
         f, u, rr = _rows_natural_map_sums_range(point, rows, v, ia, ib, r, group_start[g],
