@@ -204,12 +204,29 @@ def load_checkpoint(path, scene_toml, sample_sha256=""):
     if int(data.get("version", -1)) != CHECKPOINT_VERSION:
         raise FormatError(path, "version", f"checkpoint version is not {CHECKPOINT_VERSION}")
     (saved, saved_name), (wanted, name) = _scene_and_sample(str(data["scene_toml"])), _scene_and_sample(scene_toml)
-    if saved != wanted:
+    if _with_new_defaults(saved, wanted) != wanted:
         raise FormatError(path, "scene_toml", "the checkpoint was made with another scene")
     digest = str(data.get("sample_sha256", ""))
     if (digest and sample_sha256 and digest != sample_sha256) or (not digest and saved_name != name):
         raise FormatError(path, "sample_sha256", "the checkpoint was made with another sample")
     return data
+
+
+def _with_new_defaults(saved, wanted):
+    """``saved`` with the keys added to the scene format since it was written, where ``wanted``
+    has them at their defaults (a checkpoint written before ``yade.cohesion_bond`` existed ran
+    as its default): such a key does not make it another scene."""
+    from tribogen.formats import SCENE_SPEC
+    out = {section: dict(table) if isinstance(table, dict) else table
+           for section, table in saved.items()}
+    for section, spec in SCENE_SPEC.items():
+        table, mine = out.get(section), wanted.get(section)
+        if not isinstance(table, dict) or not isinstance(mine, dict):
+            continue
+        for key, value in mine.items():
+            if key not in table and key in spec and spec[key].default == value:
+                table[key] = value
+    return out
 
 
 def _format_eta(seconds):

@@ -185,3 +185,19 @@ def test_interrupted_run_leaves_a_readable_file_and_resumes_to_the_same_result(t
         assert np.array_equal(done.series[key], ref.series[key]), key
     assert len(done.snapshots) == len(ref.snapshots) == 1
     assert np.array_equal(done.snapshots[0][1]["position"], ref.snapshots[0][1]["position"])
+
+
+def test_a_checkpoint_written_before_a_scene_key_existed_is_the_same_scene():
+    # runs/m100_s1_mu0.3's checkpoint predates yade.cohesion_bond: the key at its default is the
+    # scene it ran, any other value another scene
+    from solver.run import _with_new_defaults
+    from tribogen.formats import SCENE_SPEC
+    default = SCENE_SPEC["yade"]["cohesion_bond"].default
+    saved = {"yade": {"young": 2.1e11}, "physics": {"friction": 0.3}}
+    assert _with_new_defaults(saved, {"yade": {"young": 2.1e11, "cohesion_bond": default},
+                                      "physics": {"friction": 0.3}}) == \
+        {"yade": {"young": 2.1e11, "cohesion_bond": default}, "physics": {"friction": 0.3}}
+    other = {"yade": {"young": 2.1e11, "cohesion_bond": "tensile" if default != "tensile" else "x"},
+             "physics": {"friction": 0.3}}
+    assert _with_new_defaults(saved, other) != other
+    assert saved == {"yade": {"young": 2.1e11}, "physics": {"friction": 0.3}}    # not modified
