@@ -43,3 +43,19 @@ def fclib_data():
     if folder is None:
         pytest.skip("FCLIB problems not found: neither " + " nor ".join(map(str, FCLIB_PLACES)) + " exists")
     return folder
+
+
+def standin_converge_scene(tmp_path, size):
+    """(scene path, free bodies' indices, sample path) of the stand-in engines' converge tests
+    (tests/test_comparisons_converge.py, tests/test_converge_cohesion.py): a 3 x 3 x 6 sample,
+    the NSCD stand-in scene with YADE at 2.1e9 Pa."""
+    from comparisons import synthetic
+    from tribogen import formats
+    sample = str(tmp_path / "sample.h5")
+    groups = synthetic.make_sample(sample, nx=3, ny=3, layers=6, size=size)
+    free = [int(i) for i, g in enumerate(groups) if g == 1]
+    data = synthetic.scene_dict(sample, "nscd")
+    data["yade"] = {"young": 2.1e9}
+    path = tmp_path / "scene.toml"
+    path.write_text(formats.dump_toml(data))
+    return path, free, sample

@@ -5,6 +5,7 @@ import math
 import pytest
 
 from comparisons import cluster, converge, engines, synthetic
+from tests.conftest import standin_converge_scene
 from tribogen import formats
 
 SIZE = 10e-6
@@ -14,13 +15,7 @@ SLOPE = 2.0
 
 @pytest.fixture
 def scene(tmp_path, monkeypatch):
-    sample = str(tmp_path / "sample.h5")
-    groups = synthetic.make_sample(sample, nx=3, ny=3, layers=6, size=SIZE)
-    free = [int(i) for i, g in enumerate(groups) if g == 1]
-    data = synthetic.scene_dict(sample, "nscd")
-    data["yade"] = {"young": 2.1e9}
-    path = tmp_path / "scene.toml"
-    path.write_text(formats.dump_toml(data))
+    path, free, sample = standin_converge_scene(tmp_path, SIZE)
     calls = []
 
     def fake_run(engine, scene_path, results, log=None, timeout=None, in_process=False):
