@@ -36,10 +36,9 @@ TASK_STRIDE = 1 << 20
 # whose sizes differ (slabs against the border planes)
 CHUNK_ROWS = 2048
 # From this many contacts on, an engine on one thread passes a partition of one task: the same
-# iterates as the serial sweep, compiled as a parallel region (1.7 times faster on the paper's
-# loaded column: 0.98 against 1.69 ms a sweep of 31,690 points, docs/nlgs.md); entering the
-# region costs ~1 us on one thread, but ~100 us on two threads of a loaded machine (the second
-# thread is woken for nothing), so it is never done on more than one.
+# iterates as the serial sweep, through the grouped kernels compiled as parallel regions; a
+# region of one task is never entered on more than one thread, which would wake the second
+# thread for nothing (docs/nlgs.md, Parallel sweeps).
 SINGLE_GROUP_CONTACTS = 256
 # the phase of the contacts swept by one thread after the parallel phases
 SERIAL_PHASE = 15
@@ -203,8 +202,8 @@ def _sweep_phases(phase_start, group_start, order, point, rows, bodies, v, ia, i
         g0 = phase_start[p]
         n_g = phase_start[p + 1] - g0
         if n_g == 1:
-            # one task (the serial phase): no parallel region, whose start costs 0.07-0.12 ms
-            # on this machine's two cores
+            # one task (the serial phase): no parallel region, whose start costs more than the
+            # phase (docs/nlgs.md, Parallel sweeps)
             group_acc[g0, :] = 0.0
             s_dr, s_r, done = _sweep_body(order[group_start[g0]:group_start[g0 + 1]], point,
                                           rows, bodies, v, ia, ib, none, r, relaxation, idle,

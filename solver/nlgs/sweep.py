@@ -81,8 +81,8 @@ def _sweep(order, point, rows, bodies, v, ia, ib, none, r, relaxation, idle, swe
     """``_sweep_body``, compiled once as a function of its own (the global loop's sweep).
 
     ``parallel=True`` without a parallel loop (no thread is used): numba's parallel pipeline
-    compiles this loop 1.5 times faster (2.5 against 3.8 ms a sweep of the paper's loaded
-    column on a loaded machine, the same iterates; docs/nlgs.md, Parallel sweeps)."""
+    compiles this loop to faster code for the same iterates (measured: docs/nlgs.md, Parallel
+    sweeps, One thread)."""
     return _sweep_body(order, point, rows, bodies, v, ia, ib, none, r, relaxation, idle, sweep,
                        skip_open, maxm, acc)
 
